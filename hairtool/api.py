@@ -1,0 +1,155 @@
+"""The Python API: the same operations as the CLI, returning results instead of printing.
+
+>>> from hairtool import api
+>>> report = api.validate("sample_assets/sample_groom.usda")
+>>> report.ok
+True
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+from hairtool.curves import Groom
+from hairtool.errors import InputError
+from hairtool.progress import Stages
+from hairtool.validate import ERROR, WARNING, Finding
+
+
+@dataclass
+class Report:
+    """What a command read, wrote and found (the ``--json`` object of the CLI)."""
+
+    command: str
+    input: str
+    ok: bool = True
+    guides: list[str] = field(default_factory=list)
+    scalp: list[str] = field(default_factory=list)
+    counts: dict[str, int] = field(default_factory=dict)
+    findings: list[Finding] = field(default_factory=list)
+    written: list[str] = field(default_factory=list)
+    output: str | None = None
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def errors(self) -> list[Finding]:
+        return [f for f in self.findings if f.severity == ERROR]
+
+    @property
+    def warnings(self) -> list[Finding]:
+        return [f for f in self.findings if f.severity == WARNING]
+
+    def to_json(self) -> dict:
+        return {
+            "command": self.command,
+            "ok": self.ok,
+            "input": self.input,
+            "output": self.output,
+            "prims": {"guides": self.guides, "scalp": self.scalp, "written": self.written},
+            "counts": self.counts,
+            "errors": len(self.errors),
+            "warnings": len(self.warnings),
+            "findings": [f.to_json() for f in self.findings],
+            "timings": {k: round(v, 6) for k, v in self.timings.items()},
+        }
+
+
+def _describe(report: Report, groom: Groom) -> None:
+    report.guides = list(groom.guides.group_names)
+    report.scalp = list(groom.scalp.mesh_names) if groom.scalp else []
+    report.counts = {
+        "curves": groom.guides.num_curves,
+        "points": groom.guides.num_points,
+        "scalp_triangles": groom.scalp.num_triangles if groom.scalp else 0,
+        "time_samples": len(groom.time_codes),
+    }
+
+
+def load(
+    path: str | os.PathLike,
+    guides: Sequence[str] = (),
+    scalp: Sequence[str] = (),
+    *,
+    strict: bool = False,
+    stages: Stages | None = None,
+    **read_options,
+) -> tuple[Groom, list[Finding]]:
+    """Read and validate a groom (raises :class:`InputError` on errors): every command's first step."""
+    from hairtool.usd import read_groom
+
+    stages = stages or Stages(show=False)
+    with stages.stage("read", f"reading {os.fspath(path)}"):
+        return read_groom(path, guides, scalp, strict=strict, **read_options)
+
+
+def validate(
+    path: str | os.PathLike,
+    guides: Sequence[str] = (),
+    scalp: Sequence[str] = (),
+    *,
+    strict: bool = False,
+    stages: Stages | None = None,
+) -> Report:
+    """Validate a groom file. With no prims named, every BasisCurves and Mesh is checked.
+
+    Returns a :class:`Report` whose ``ok`` is False when there are errors (or warnings, when
+    ``strict``); never raises for invalid content, only for unreadable files.
+    """
+    stages = stages or Stages(show=False)
+    report = Report("validate", os.fspath(path))
+    try:
+        groom, findings = load(path, guides, scalp, strict=False, stages=stages, all_prims=True)
+        _describe(report, groom)
+    except InputError as exc:
+        if not exc.issues:
+            raise
+        findings = exc.issues
+    report.findings = findings
+    report.ok = not report.errors and not (strict and report.warnings)
+    report.timings = dict(stages.timings)
+    return report
+
+
+def convert(
+    path: str | os.PathLike,
+    output: str | os.PathLike,
+    guides: Sequence[str] = (),
+    scalp: Sequence[str] = (),
+    *,
+    strict: bool = False,
+    meters_per_unit: float | None = None,
+    up_axis: str | None = None,
+    stages: Stages | None = None,
+) -> Report:
+    """Read, validate, normalize and write a groom back (format by the output's extension).
+
+    Curves come out nonperiodic with vertex widths (pinned/periodic expanded), the scalp as
+    triangles with faceVarying ``st`` and normals, animated guide points with all their time
+    samples. Raises :class:`InputError` (nothing written) when validation fails.
+    """
+    from hairtool.usd import read_guide_points, write_groom
+
+    stages = stages or Stages(show=False)
+    report = Report("convert", os.fspath(path), output=os.fspath(output))
+    groom, findings = load(
+        path, guides, scalp, strict=strict, stages=stages, meters_per_unit=meters_per_unit, up_axis=up_axis
+    )
+    _describe(report, groom)
+    report.findings = findings
+    by_time = None
+    if groom.time_codes:
+        with stages.stage("read_time_samples", f"reading {len(groom.time_codes)} time samples"):
+            frames = read_guide_points(
+                path,
+                groom.guides.group_names,
+                groom.time_codes,
+                meters_per_unit=meters_per_unit,
+                up_axis=up_axis,
+            )
+            by_time = dict(zip(groom.time_codes, frames, strict=True))
+    with stages.stage("write", f"writing {os.fspath(output)}"):
+        report.written = write_groom(output, groom, points_by_time=by_time)
+    report.timings = dict(stages.timings)
+    return report

@@ -1,0 +1,163 @@
+"""The ``hairtool`` command line (click). Exit codes: see :mod:`hairtool.errors` and README."""
+
+from __future__ import annotations
+
+import functools
+import json
+import sys
+import traceback
+
+import click
+from rich.console import Console
+
+from hairtool import __version__
+from hairtool.errors import EXIT_INTERNAL, EXIT_INVALID_INPUT, EXIT_OK, HairtoolError
+from hairtool.progress import Stages
+
+_err = Console(stderr=True, highlight=False, soft_wrap=True)
+_out = Console(highlight=False, soft_wrap=True)
+
+
+def _common(func):
+    """--json and --quiet on every command, and one place that maps exceptions to exit codes."""
+
+    @click.option("--json", "as_json", is_flag=True, help="Print one JSON object on stdout.")
+    @click.option(
+        "--quiet", "-q", is_flag=True, help="No progress and no human output (errors still go to stderr)."
+    )
+    @functools.wraps(func)
+    def wrapper(*args, as_json: bool, quiet: bool, **kwargs):
+        stages = Stages(show=not (quiet or as_json))
+        try:
+            with stages:
+                report, exit_code = func(*args, stages=stages, as_json=as_json, quiet=quiet, **kwargs)
+        except HairtoolError as exc:
+            _fail(str(exc), exc.exit_code, as_json, getattr(exc, "issues", []))
+        except click.exceptions.Exit:
+            raise
+        except Exception as exc:  # internal error: show where, exit 1
+            _err.print(traceback.format_exc(), markup=False)
+            _fail(f"internal error: {type(exc).__name__}: {exc}", EXIT_INTERNAL, as_json, [])
+        if as_json:
+            print(json.dumps(report.to_json()))
+        sys.exit(exit_code)
+
+    return wrapper
+
+
+def _fail(message: str, code: int, as_json: bool, issues: list) -> None:
+    _err.print(f"hairtool: {message}", markup=False)
+    if as_json:
+        print(
+            json.dumps(
+                {"ok": False, "exit_code": code, "error": message, "findings": [f.to_json() for f in issues]}
+            )
+        )
+    sys.exit(code)
+
+
+def _print_findings(report, quiet: bool) -> None:
+    if quiet:
+        return
+    for f in report.findings:
+        style = {"error": "red", "warning": "yellow"}.get(f.severity, "dim")
+        _out.print(f"[{style}]{f.severity}[/{style}]: ", end="")
+        _out.print(str(f).split(": ", 1)[1], markup=False)
+
+
+def _prims_options(func):
+    func = click.option(
+        "--scalp",
+        "scalp",
+        multiple=True,
+        metavar="PRIM",
+        help="Mesh prim of the scalp (repeatable; a parent selects all meshes below it).",
+    )(func)
+    func = click.option(
+        "--guides",
+        "guides",
+        multiple=True,
+        metavar="PRIM",
+        help="BasisCurves prim of the guides (repeatable; a parent selects all curves below it).",
+    )(func)
+    return func
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="hairtool")
+def main() -> None:
+    """hairtool: guide hair in USD -> bake -> interpolated hair in USD -> preview.
+
+    Exit codes: 0 success, 1 internal error, 2 usage error, 3 invalid input (nothing written).
+    """
+
+
+@main.command()
+@click.argument("groom", type=click.Path(dir_okay=False))
+@_prims_options
+@click.option("--strict", is_flag=True, help="Warnings fail too (exit 3).")
+@_common
+def validate(groom, guides, scalp, strict, stages, as_json, quiet):
+    """Check GROOM.usd: counts, sizes, NaN/inf, vertices per basis, zero-length and duplicated
+    strands, roots off or inside the scalp, degenerate scalp triangles.
+
+    With no --guides/--scalp, every BasisCurves prim is checked against every Mesh.
+    Exits 3 on errors (and on warnings with --strict).
+    """
+    from hairtool import api
+
+    report = api.validate(groom, guides, scalp, strict=strict, stages=stages)
+    _print_findings(report, quiet or as_json)
+    if not (quiet or as_json):
+        c = report.counts
+        verdict = "[green]ok[/green]" if report.ok else "[red]FAILED[/red]"
+        _out.print(
+            f"{groom}: {verdict}: {len(report.errors)} errors, {len(report.warnings)} warnings; "
+            f"{c.get('curves', 0)} curves, {c.get('points', 0)} points in {len(report.guides)} prims, "
+            f"scalp {c.get('scalp_triangles', 0)} triangles"
+        )
+    return report, EXIT_OK if report.ok else EXIT_INVALID_INPUT
+
+
+@main.command()
+@click.argument("groom", type=click.Path(dir_okay=False))
+@click.option(
+    "-o", "--output", required=True, type=click.Path(dir_okay=False), help="OUT.usda / .usdc / .usd"
+)
+@_prims_options
+@click.option("--strict", is_flag=True, help="Warnings fail too (exit 3, nothing written).")
+@click.option(
+    "--units", "meters_per_unit", type=float, help="Convert to this metersPerUnit (e.g. 0.01 for cm)."
+)
+@click.option("--up-axis", type=click.Choice(["Y", "Z"]), help="Convert to this up axis.")
+@_common
+def convert(groom, output, guides, scalp, strict, meters_per_unit, up_axis, stages, as_json, quiet):
+    """Read and validate GROOM.usd, then write it back normalized to OUTPUT.
+
+    Curves come out nonperiodic with vertex widths (diameters) and extent, the scalp as
+    triangles with faceVarying st and normals; time samples are kept.
+    """
+    from hairtool import api
+
+    report = api.convert(
+        groom,
+        output,
+        guides,
+        scalp,
+        strict=strict,
+        meters_per_unit=meters_per_unit,
+        up_axis=up_axis,
+        stages=stages,
+    )
+    _print_findings(report, quiet or as_json)
+    if not (quiet or as_json):
+        c = report.counts
+        _out.print(
+            f"wrote {output}: {c['curves']} curves, {c['points']} points "
+            f"({', '.join(report.written)}) in {sum(report.timings.values()):.2f} s"
+        )
+    return report, EXIT_OK
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

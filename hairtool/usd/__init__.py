@@ -1,0 +1,13 @@
+"""The USD edge of hairtool: the only package that imports ``pxr``."""
+
+from hairtool.usd.read import GroomSelection, read_groom, read_guide_points, scan_stage
+from hairtool.usd.write import write_curves, write_groom
+
+__all__ = [
+    "GroomSelection",
+    "read_groom",
+    "read_guide_points",
+    "scan_stage",
+    "write_curves",
+    "write_groom",
+]
