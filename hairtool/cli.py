@@ -111,11 +111,13 @@ def validate(groom, guides, scalp, strict, stages, as_json, quiet):
     if not (quiet or as_json):
         c = report.counts
         verdict = "[green]ok[/green]" if report.ok else "[red]FAILED[/red]"
-        _out.print(
-            f"{groom}: {verdict}: {len(report.errors)} errors, {len(report.warnings)} warnings; "
-            f"{c.get('curves', 0)} curves, {c.get('points', 0)} points in {len(report.guides)} prims, "
-            f"scalp {c.get('scalp_triangles', 0)} triangles"
+        read = (
+            f"; {c['curves']} curves, {c['points']} points in {len(report.guides)} prims, "
+            f"scalp {c['scalp_triangles']} triangles"
+            if c
+            else ""
         )
+        _out.print(f"{groom}: {verdict}: {len(report.errors)} errors, {len(report.warnings)} warnings{read}")
     return report, EXIT_OK if report.ok else EXIT_INVALID_INPUT
 
 

@@ -224,8 +224,9 @@ class Groom:
     @property
     def size(self) -> float:
         """Diagonal of the guides' bounding box, the scale that relative tolerances use."""
-        pts = self.guides.points
-        finite = pts[np.isfinite(pts).all(axis=1)]
-        if len(finite) == 0:
+        from hairtool.kernels.reduce import finite_bounds
+
+        if self.guides.num_points == 0:
             return 0.0
-        return float(np.linalg.norm(finite.max(axis=0).astype(np.float64) - finite.min(axis=0)))
+        lo, hi, n = finite_bounds(np.ascontiguousarray(self.guides.points))
+        return float(np.linalg.norm(hi - lo)) if n else 0.0

@@ -17,8 +17,8 @@ periodic    bezier, linear P0 appended (closes the curve)
 =========== ============== ===================================================
 
 Widths and primvars of any interpolation become one value per control point (``vertex``)
-where they vary along the curve; ``varying`` values (one per segment end) are spread evenly
-over the control points and interpolated linearly.
+where they vary along the curve; ``varying`` values (one per segment end) are interpolated
+linearly at each control point's nearest segment end (:func:`varying_params`).
 
 Meshes: polygons are fan-triangulated, holes dropped, faceVarying/vertex/uniform/constant
 ``st`` and normals turned into per-corner arrays, leftHanded meshes re-wound.
@@ -63,16 +63,40 @@ def min_vertices(curve_type: str, basis: str, wrap: str) -> int:
 
 
 def varying_counts(counts: np.ndarray, curve_type: str, basis: str, wrap: str) -> np.ndarray:
-    """(C,) number of ``varying`` values per curve, as ``UsdGeomBasisCurves`` counts them."""
+    """(C,) number of ``varying`` values per curve, exactly as ``UsdGeomBasisCurves`` counts them.
+
+    (For pinned cubic curves USD counts the nonperiodic number although they have more
+    segments: see PEERS.md section 8.)
+    """
     n = np.asarray(counts, dtype=np.int64)
     code = basis_code(curve_type, basis)
-    if code == Basis.LINEAR or wrap == "periodic":
-        return n.copy()
+    if code == Basis.LINEAR:
+        return n + 1 if wrap == "periodic" else n.copy()
     if code == Basis.BEZIER:
-        return np.maximum((n - 4) // 3 + 1, 0) + 1
-    # bspline and catmullRom, nonperiodic and pinned (USD uses the nonperiodic count for
-    # pinned too: see PEERS.md section 8)
+        if wrap == "periodic":
+            return n // 3
+        return np.where(n >= 4, (n - 4) // 3 + 2, 0)
+    if wrap == "periodic":
+        return n.copy()
     return np.maximum(n - 2, 0)
+
+
+def varying_params(counts: np.ndarray, curve_type: str, basis: str) -> np.ndarray:
+    """(P,) position of each control point in its curve's varying index space.
+
+    A varying value sits at each segment end; a linear curve's point i is end i, a Bezier
+    curve's knot 3j is end j, and a B-spline/Catmull-Rom point i lies nearest end i - 1.
+    """
+    counts = np.asarray(counts, dtype=np.int64)
+    offsets = offsets_from_counts(counts)
+    curve_of = np.repeat(np.arange(len(counts)), counts)
+    i = (np.arange(offsets[-1]) - offsets[curve_of]).astype(np.float64)
+    code = basis_code(curve_type, basis)
+    if code == Basis.LINEAR:
+        return i
+    if code == Basis.BEZIER:
+        return i / 3.0
+    return i - 1.0
 
 
 def expansion_index(counts: np.ndarray, wrap: str, code: Basis) -> tuple[np.ndarray, np.ndarray]:
@@ -97,34 +121,31 @@ def expansion_index(counts: np.ndarray, wrap: str, code: Basis) -> tuple[np.ndar
     return offsets[curve_of] + local, new_counts.astype(np.int32)
 
 
-def varying_to_vertex(values: np.ndarray, counts: np.ndarray, vcounts: np.ndarray) -> np.ndarray:
-    """Spread per-curve ``varying`` rows evenly over each curve's control points.
+def varying_to_vertex(
+    values: np.ndarray, counts: np.ndarray, vcounts: np.ndarray, params: np.ndarray
+) -> np.ndarray:
+    """Per-curve ``varying`` rows interpolated linearly at each control point.
 
     Args:
         values: (sum(vcounts), ...) varying values.
         counts: (C,) control points per curve.
         vcounts: (C,) varying values per curve.
+        params: (sum(counts),) each point's position in its curve's varying index space
+            (:func:`varying_params`), clamped to the curve's values.
     Returns:
-        (sum(counts), ...) values per control point, linearly interpolated.
+        (sum(counts), ...) values per control point.
     """
     counts = np.asarray(counts, dtype=np.int64)
     vcounts = np.asarray(vcounts, dtype=np.int64)
-    offsets = offsets_from_counts(counts)
-    voffsets = offsets_from_counts(vcounts)
     curve_of = np.repeat(np.arange(len(counts)), counts)
-    i = np.arange(offsets[-1]) - offsets[curve_of]
-    n = counts[curve_of]
     v = vcounts[curve_of]
-    # position of each control point in the curve's varying index space
-    with np.errstate(invalid="ignore", divide="ignore"):
-        u = np.where((n > 1) & (v > 1), i * (v - 1) / np.maximum(n - 1, 1), 0.0)
-    u = np.where(v == n, i, u)  # one value per point (linear, periodic): exact
-    lo = np.clip(np.floor(u).astype(np.int64), 0, np.maximum(v - 1, 0))
+    u = np.clip(params, 0.0, np.maximum(v - 1, 0).astype(np.float64))
+    lo = np.floor(u).astype(np.int64)
     hi = np.minimum(lo + 1, np.maximum(v - 1, 0))
     frac = (u - lo).reshape((-1,) + (1,) * (values.ndim - 1))
-    base = voffsets[curve_of]
+    base = offsets_from_counts(vcounts)[curve_of]
     has = v > 0
-    out = np.zeros((len(i),) + values.shape[1:], dtype=values.dtype)
+    out = np.zeros((len(u),) + values.shape[1:], dtype=values.dtype)
     a = values[(base + lo)[has]]
     b = values[(base + hi)[has]]
     out[has] = (a * (1 - frac[has]) + b * frac[has]).astype(values.dtype)
@@ -132,7 +153,7 @@ def varying_to_vertex(values: np.ndarray, counts: np.ndarray, vcounts: np.ndarra
 
 
 def to_vertex(
-    values: np.ndarray, interpolation: str, counts: np.ndarray, vcounts: np.ndarray
+    values: np.ndarray, interpolation: str, counts: np.ndarray, vcounts: np.ndarray, params: np.ndarray
 ) -> np.ndarray | None:
     """Values of any interpolation as one row per control point (None: cannot map)."""
     values = np.asarray(values)
@@ -144,15 +165,17 @@ def to_vertex(
     if interpolation == "vertex":
         return values
     if interpolation in ("varying", "faceVarying"):
-        return varying_to_vertex(values, counts, vcounts)
+        return varying_to_vertex(values, counts, vcounts, params)
     return None
 
 
-def normalize_primvar(pv: Primvar, counts: np.ndarray, vcounts: np.ndarray, index: np.ndarray) -> Primvar:
+def normalize_primvar(
+    pv: Primvar, counts: np.ndarray, vcounts: np.ndarray, params: np.ndarray, index: np.ndarray
+) -> Primvar:
     """A curve primvar after wrap expansion: constant/uniform kept, the rest per vertex."""
     if pv.interpolation in ("constant", "uniform"):
         return pv
-    vertex = to_vertex(pv.values, pv.interpolation, counts, vcounts)
+    vertex = to_vertex(pv.values, pv.interpolation, counts, vcounts, params)
     return Primvar(vertex[index], "vertex", pv.type_name)
 
 

@@ -307,14 +307,11 @@ def _check_raw_mesh(file: str, raw) -> list[Finding]:
 
 def curve_lengths(curves: Curves) -> np.ndarray:
     """(C,) polyline length through each curve's control points (float64)."""
-    pts = curves.points.astype(np.float64)
-    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1) if len(pts) > 1 else np.zeros(0)
-    offsets = curves.offsets
-    cum = np.concatenate([[0.0], np.cumsum(seg)])
-    last = np.maximum(offsets[1:] - 1, offsets[:-1])
-    return np.where(
-        curves.counts > 0, cum[np.minimum(last, len(cum) - 1)] - cum[offsets[:-1].clip(max=len(cum) - 1)], 0.0
-    )
+    from hairtool.kernels.reduce import polyline_lengths
+
+    out = np.zeros(curves.num_curves, dtype=np.float64)
+    polyline_lengths(np.ascontiguousarray(curves.points), curves.offsets, out)
+    return out
 
 
 def _local(curves: Curves, g: int, global_idx: np.ndarray) -> list[int]:
@@ -349,6 +346,34 @@ def check_groom(file: str, groom: Groom) -> list[Finding]:
 
     zero = lengths <= tol.ZERO_LENGTH_REL * size
     per_group("strand-length", "points", zero, "{n} strands have zero length (all their points coincide)")
+    # zero-length segments inside strands that are not zero-length as a whole
+    d = np.diff(curves.points, axis=0)
+    seg = np.sqrt(np.einsum("ij,ij->i", d, d))
+    inner = np.ones(len(seg), dtype=bool)
+    inner[curves.offsets[1:-1] - 1] = False  # the step from one curve's tip to the next root
+    curve_of_seg = (
+        np.repeat(np.arange(curves.num_curves), curves.counts)[:-1] if len(seg) else seg.astype(int)
+    )
+    short_seg = inner & (seg <= tol.ZERO_LENGTH_REL * size) & ~zero[curve_of_seg] if len(seg) else inner
+    if short_seg.any():
+        hit_curves = np.zeros(curves.num_curves, dtype=bool)
+        hit_curves[curve_of_seg[short_seg]] = True
+        for g, name in enumerate(curves.group_names):
+            sel = short_seg & (curves.group_ids[curve_of_seg] == g)
+            if sel.any():
+                strands = np.flatnonzero(hit_curves & (curves.group_ids == g))
+                out.append(
+                    Finding(
+                        INFO,
+                        "segment-length",
+                        name,
+                        "points",
+                        f"{sel.sum()} zero-length segments (repeated points) in {len(strands)} strands",
+                        int(sel.sum()),
+                        _local(curves, g, strands),
+                        file,
+                    )
+                )
     median = float(np.median(lengths[~zero])) if (~zero).any() else 0.0
     near = ~zero & (lengths < tol.NEAR_ZERO_LENGTH_REL * median)
     per_group(

@@ -24,6 +24,7 @@ from hairtool.normalize import (
     triangulate,
     unit,
     varying_counts,
+    varying_params,
     vertex_normals,
 )
 
@@ -45,7 +46,6 @@ class RawCurvesPrim:
     widths_interpolation: str
     primvars: dict[str, Primvar]
     world_from_local: np.ndarray  # (4, 4) float64, row-vector convention (p' = p @ M)
-    sizes: dict[str, int]  # USD's own expected data sizes: uniform, varying, vertex
     time_codes: tuple[float, ...]
 
 
@@ -82,8 +82,9 @@ def open_stage(path: str | os.PathLike) -> Usd.Stage:
     try:
         stage = Usd.Stage.Open(path, Usd.Stage.LoadAll)
     except Exception as exc:  # pxr raises Tf.ErrorException with a multi-line message
-        first = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
-        raise InputError(f"{path}: not a readable USD stage ({first})") from None
+        text = str(exc).strip()
+        reason = text.rsplit(" : ", 1)[-1].strip("'\" ") if text else type(exc).__name__
+        raise InputError(f"{path}: not a readable USD stage ({reason})") from None
     if stage is None:
         raise InputError(f"{path}: not a readable USD stage")
     return stage
@@ -224,14 +225,9 @@ def read_raw_curves(prim: Usd.Prim, time: float | None, cache: UsdGeom.XformCach
             continue
         if values.dtype.kind not in "biuf":
             continue
+        if not pv.GetTypeName().isArray:  # a scalar (constant) value: one row
+            values = values[None]
         primvars[str(name)] = Primvar(values, str(pv.GetInterpolation()), str(pv.GetTypeName()))
-    sizes = {}
-    if len(counts) and (counts >= 0).all():
-        sizes = {
-            "uniform": curves.ComputeUniformDataSize(tc),
-            "varying": curves.ComputeVaryingDataSize(tc),
-            "vertex": curves.ComputeVertexDataSize(tc),
-        }
     return RawCurvesPrim(
         path=str(prim.GetPath()),
         points=points,
@@ -243,7 +239,6 @@ def read_raw_curves(prim: Usd.Prim, time: float | None, cache: UsdGeom.XformCach
         widths_interpolation=str(widths_interp),
         primvars=primvars,
         world_from_local=_matrix(cache, prim),
-        sizes=sizes,
         time_codes=tuple(points_attr.GetTimeSamples()),
     )
 
@@ -317,6 +312,7 @@ def normalize_curves(raws: Sequence[RawCurvesPrim], frame: np.ndarray) -> Curves
     for g, raw in enumerate(raws):
         code = basis_code(raw.curve_type, raw.basis)
         vcounts = varying_counts(raw.counts, raw.curve_type, raw.basis, raw.wrap)
+        params = varying_params(raw.counts, raw.curve_type, raw.basis)
         index, new_counts = expansion_index(raw.counts, raw.wrap, code)
         m = raw.world_from_local @ frame
         parts_points.append(_apply(raw.points, m)[index])
@@ -327,12 +323,12 @@ def normalize_curves(raws: Sequence[RawCurvesPrim], frame: np.ndarray) -> Curves
             if raw.widths is None:
                 w = np.zeros(len(index), dtype=np.float32)
             else:
-                w = to_vertex(raw.widths, raw.widths_interpolation, raw.counts, vcounts)[index]
+                w = to_vertex(raw.widths, raw.widths_interpolation, raw.counts, vcounts, params)[index]
                 w = (w * _width_scale(m)).astype(np.float32)
             parts_widths.append(w)
         for name, pv in raw.primvars.items():
             primvar_parts.setdefault(name, [None] * len(raws))[g] = normalize_primvar(
-                pv, raw.counts, vcounts, index
+                pv, raw.counts, vcounts, params, index
             )
     counts = np.concatenate(parts_counts).astype(np.int32)
     primvars = {}
@@ -352,7 +348,10 @@ def normalize_curves(raws: Sequence[RawCurvesPrim], frame: np.ndarray) -> Curves
 
 
 def _merge_primvar(pvs: list, parts_counts: list[np.ndarray]) -> Primvar | None:
-    """One primvar over all groups; groups that lack it get zeros (None if types disagree)."""
+    """One primvar over all groups; groups that lack it get zeros (None if types disagree).
+
+    All-uniform stays uniform, all-constant-and-equal stays constant, anything else becomes vertex.
+    """
     present = [pv for pv in pvs if pv is not None]
     if len(pvs) == 1:
         return present[0]
@@ -360,18 +359,23 @@ def _merge_primvar(pvs: list, parts_counts: list[np.ndarray]) -> Primvar | None:
     if any(pv.type_name != first.type_name for pv in present):
         return None
     tail = first.values.shape[1:]
+    interps = {pv.interpolation for pv in present}
+    if len(present) == len(pvs) and interps == {"constant"}:
+        if all(np.array_equal(pv.values, first.values) for pv in present):
+            return first
+    target = "uniform" if interps <= {"uniform", "constant"} else "vertex"
     chunks = []
     for pv, counts in zip(pvs, parts_counts, strict=True):
+        n = len(counts) if target == "uniform" else int(counts.sum())
         if pv is None:
-            n = int(counts.sum())
             chunks.append(np.zeros((n,) + tail, dtype=first.values.dtype))
-        elif pv.interpolation == "uniform":
-            chunks.append(np.repeat(pv.values, counts, axis=0))
         elif pv.interpolation == "constant":
-            chunks.append(np.broadcast_to(pv.values[:1], (int(counts.sum()),) + tail))
+            chunks.append(np.broadcast_to(pv.values[:1], (n,) + tail))
+        elif pv.interpolation == "uniform" and target == "vertex":
+            chunks.append(np.repeat(pv.values, counts, axis=0))
         else:
             chunks.append(pv.values)
-    return Primvar(np.concatenate(chunks).astype(first.values.dtype), "vertex", first.type_name)
+    return Primvar(np.concatenate(chunks).astype(first.values.dtype), target, first.type_name)
 
 
 def normalize_scalp(raws: Sequence[RawMeshPrim], frame: np.ndarray) -> Scalp | None:

@@ -62,9 +62,11 @@ def _define_parents(stage: Usd.Stage, path: str) -> None:
 def _extent(points: np.ndarray, widths: np.ndarray | None) -> Vt.Vec3fArray:
     if len(points) == 0:
         return Vt.Vec3fArray([Gf.Vec3f(0, 0, 0), Gf.Vec3f(0, 0, 0)])
+    from hairtool.kernels.reduce import finite_bounds
+
     pad = 0.0 if widths is None or len(widths) == 0 else float(widths.max()) * 0.5
-    lo = points.min(axis=0) - pad
-    hi = points.max(axis=0) + pad
+    lo, hi, _ = finite_bounds(np.ascontiguousarray(points))
+    lo, hi = lo - pad, hi + pad
     return Vt.Vec3fArray.FromNumpy(np.stack([lo, hi]).astype(np.float32))
 
 
@@ -78,6 +80,10 @@ def _set_primvar(api: UsdGeom.PrimvarsAPI, name: str, pv: Primvar) -> None:
         return
     primvar = api.CreatePrimvar(name, type_name, pv.interpolation)
     values = np.ascontiguousarray(pv.values)
+    if not type_name.isArray:  # a scalar constant, stored as one row
+        row = values[0]
+        primvar.Set(row.item() if row.ndim == 0 else tuple(row.tolist()))
+        return
     vt_type = type_name.type.pythonClass
     try:
         value = vt_type.FromNumpy(values)
@@ -138,8 +144,13 @@ def write_curves(
     return prim
 
 
-def write_scalp(stage: Usd.Stage, scalp: Scalp) -> None:
-    """Author the scalp as one triangle Mesh per source mesh (faceVarying ``st`` and normals)."""
+def write_scalp(
+    stage: Usd.Stage, scalp: Scalp, vertices_by_time: Mapping[float, np.ndarray] | None = None
+) -> None:
+    """Author the scalp as one triangle Mesh per source mesh (faceVarying ``st`` and normals).
+
+    ``vertices_by_time`` ({time code: (V, 3)}) time-samples the points (a moving head).
+    """
     for k, name in enumerate(scalp.mesh_names):
         sel = scalp.mesh_ids == k
         tris = scalp.triangles[sel]
@@ -147,7 +158,12 @@ def write_scalp(stage: Usd.Stage, scalp: Scalp) -> None:
         _define_parents(stage, name)
         mesh = UsdGeom.Mesh.Define(stage, name)
         points = scalp.vertices[used]
-        mesh.CreatePointsAttr(_vec3f(points))
+        points_attr = mesh.CreatePointsAttr()
+        if vertices_by_time:
+            for t, v in sorted(vertices_by_time.items()):
+                points_attr.Set(_vec3f(np.asarray(v)[used]), Usd.TimeCode(t))
+        else:
+            points_attr.Set(_vec3f(points))
         mesh.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(len(tris), 3, dtype=np.int32)))
         mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(local.reshape(-1).astype(np.int32)))
         mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
@@ -169,6 +185,7 @@ def write_groom(
     *,
     points_by_time: Mapping[float, np.ndarray] | None = None,
     guides: Curves | None = None,
+    scalp_vertices_by_time: Mapping[float, np.ndarray] | None = None,
 ) -> list[str]:
     """Write a groom: one BasisCurves prim per guide group (at the group's name) and the scalp.
 
@@ -177,6 +194,7 @@ def write_groom(
         groom: what to write; its ``up_axis`` and ``meters_per_unit`` become the stage's.
         points_by_time: optional {time code: (P, 3)} guide points for an animated groom.
         guides: write these curves instead of ``groom.guides`` (same groups).
+        scalp_vertices_by_time: optional {time code: (V, 3)} scalp vertices (a moving head).
     Returns:
         The prim paths written.
     """
@@ -198,10 +216,10 @@ def write_groom(
             write_curves(stage, name, part, points_by_time=by_time)
             written.append(name)
         if groom.scalp is not None:
-            write_scalp(stage, groom.scalp)
+            write_scalp(stage, groom.scalp, scalp_vertices_by_time)
             written += list(groom.scalp.mesh_names)
-        if points_by_time:
-            times = sorted(points_by_time)
+        if points_by_time or scalp_vertices_by_time:
+            times = sorted(points_by_time or scalp_vertices_by_time)
             stage.SetStartTimeCode(times[0])
             stage.SetEndTimeCode(times[-1])
         root = stage.GetPseudoRoot().GetChildren()

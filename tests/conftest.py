@@ -1,0 +1,69 @@
+"""Shared fixtures: real assets (skipped where ../shared/assets is absent), CLI runner, golden files."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+REPO = Path(__file__).resolve().parent.parent
+FIXTURES = Path(__file__).resolve().parent / "fixtures"
+ASSETS = Path(os.environ.get("HAIRTOOL_ASSETS", REPO.parent / "shared" / "assets"))
+SAMPLE = REPO / "sample_assets" / "sample_groom.usda"
+
+#: Each real asset: file, and the prims that select its guides and scalp for commands that
+#: need one groom (validate checks every prim without them).
+ASSET_GROOMS = {
+    "tressfx_ratboy_mohawk": (
+        "tressfx_ratboy_mohawk/tressfx_ratboy_mohawk.usdc",
+        ["/Groom/mohawk"],
+        ["/Groom/body"],
+    ),
+    "tressfx_ponytail": ("tressfx_ponytail/tressfx_ponytail.usdc", ["/Groom/hair"], ["/Groom/head"]),
+    "tressfx_bear": ("tressfx_bear/tressfx_bear.usdc", ["/Groom/fur"], ["/Groom/body"]),
+    "tressfx_testhair1": ("tressfx_testhair1/tressfx_testhair1.usdc", ["/Groom/hair"], ["/Groom/sphere"]),
+    "sintel_lite": ("sintel_lite/sintel_lite.usdc", ["/Groom/guides"], ["/Groom/body"]),
+}
+
+
+def pytest_addoption(parser):
+    parser.addoption(
+        "--regen-golden",
+        action="store_true",
+        help="Rewrite the files under tests/golden/ from the current code instead of comparing.",
+    )
+
+
+@pytest.fixture
+def regen_golden(request) -> bool:
+    return bool(request.config.getoption("--regen-golden"))
+
+
+def asset_path(name: str) -> Path:
+    """Path of a real asset, or skip the test where the assets folder is absent."""
+    path = ASSETS / ASSET_GROOMS[name][0]
+    if not path.exists():
+        pytest.skip(f"real asset {name} not found under {ASSETS}")
+    return path
+
+
+@pytest.fixture
+def cli():
+    """Invoke the CLI in-process: cli("validate", path, "--json") -> click Result."""
+    from hairtool.cli import main
+
+    runner = CliRunner()
+
+    def invoke(*args: str):
+        return runner.invoke(main, [str(a) for a in args], catch_exceptions=False)
+
+    return invoke
+
+
+@pytest.fixture
+def sample_groom() -> Path:
+    if not SAMPLE.exists():
+        pytest.fail(f"{SAMPLE} is missing: run python sample_assets/make_sample_groom.py")
+    return SAMPLE
