@@ -12,6 +12,8 @@ import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from hairtool.curves import Groom
 from hairtool.errors import InputError
 from hairtool.progress import Stages
@@ -153,3 +155,91 @@ def convert(
         report.written = write_groom(output, groom, points_by_time=by_time)
     report.timings = dict(stages.timings)
     return report
+
+
+def _root_of(paths: Sequence[str]) -> str:
+    first = paths[0].strip("/").split("/")[0] if paths else "Groom"
+    return f"/{first}"
+
+
+def bake(
+    path: str | os.PathLike,
+    output: str | os.PathLike,
+    guides: Sequence[str] = (),
+    scalp: Sequence[str] = (),
+    *,
+    recipe_path: str | os.PathLike | None = None,
+    overrides: dict | None = None,
+    strict: bool = False,
+    stages: Stages | None = None,
+) -> Report:
+    """Read and validate a groom, bake it with a recipe, and write guides + scalp + bake data.
+
+    Writes ``output`` (USD) and, where the scalp has UVs, ``<output stem>_density.exr`` beside it
+    (hairs per scene unit², in UV space). Raises :class:`InputError` on invalid input or recipe.
+    """
+    from hairtool.bake import bake as run_bake
+    from hairtool.recipe import load_recipe, recipe_to_dict
+    from hairtool.usd import write_groom
+    from hairtool.usd.bake_io import write_bake
+
+    stages = stages or Stages(show=False)
+    report = Report("bake", os.fspath(path), output=os.fspath(output))
+    with stages.stage("recipe", "reading the recipe"):
+        recipe = load_recipe(recipe_path, overrides or {})
+    groom, findings = load(path, guides, scalp, strict=strict, stages=stages)
+    _describe(report, groom)
+    report.findings = findings
+    if groom.scalp is None:
+        raise InputError(f"{os.fspath(path)}: has no scalp Mesh to grow children on (name one with --scalp)")
+    with stages.stage("bake", f"baking {recipe.children.count or 'density-derived'} children"):
+        baked = run_bake(groom, recipe)
+    for name, seconds in baked.timings.items():
+        stages.timings[f"bake.{name}"] = seconds
+    recorded = recipe_to_dict(recipe)
+    out = os.fspath(output)
+    density_map = ""
+    if groom.scalp.uvs is not None:
+        from hairtool.image import write_image
+        from hairtool.maps import face_map_to_image
+
+        with stages.stage("density_map", "writing the density map"):
+            res = recipe.density.map_resolution
+            image, coverage = face_map_to_image(groom.scalp, baked.density, res)
+            stem = os.path.splitext(out)[0]
+            density_map = f"{stem}_density.exr"
+            units = f"hairs per {_unit_name(groom.meters_per_unit)}^2"
+            pixels = np.concatenate(
+                [np.asarray(image).reshape(res, res, -1)[..., :1], coverage[..., None]], axis=2
+            )
+            write_image(
+                density_map,
+                pixels,
+                metadata={
+                    "hairtool:units": units,
+                    "hairtool:map": "density",
+                    "hairtool:source": os.fspath(path),
+                },
+            )
+    recorded["_density_map"] = os.path.basename(density_map)
+    baked = type(baked)(**{**baked.__dict__, "recipe": recorded})
+
+    def author(stage) -> list[str]:
+        root = _root_of(list(groom.guides.group_names))
+        return [write_bake(stage, root, baked, list(groom.guides.group_names), list(groom.scalp.mesh_names))]
+
+    with stages.stage("write", f"writing {out}"):
+        report.written = write_groom(
+            out, groom, scalp_face_primvars={"hairtool:density": baked.density}, extra=author
+        )
+    if density_map:
+        report.written.append(density_map)
+    report.counts["children"] = baked.num_children
+    report.counts["clumps"] = int(len(baked.clump_position))
+    report.timings = dict(stages.timings)
+    return report
+
+
+def _unit_name(meters_per_unit: float) -> str:
+    names = {1.0: "m", 0.01: "cm", 0.001: "mm", 0.1: "dm", 0.0254: "inch"}
+    return names.get(round(meters_per_unit, 6), f"({meters_per_unit:g} m)")

@@ -161,5 +161,60 @@ def convert(groom, output, guides, scalp, strict, meters_per_unit, up_axis, stag
     return report, EXIT_OK
 
 
+@main.command()
+@click.argument("groom", type=click.Path(dir_okay=False))
+@click.option(
+    "-o", "--output", required=True, type=click.Path(dir_okay=False), help="OUT.usda / .usdc / .usd"
+)
+@click.option(
+    "--recipe", "recipe_path", type=click.Path(dir_okay=False), help="Recipe TOML (defaults otherwise)."
+)
+@click.option("--children", type=int, help="Number of children (recipe [children].count).")
+@click.option("--seed", type=int, help="Random seed (recipe [children].seed).")
+@click.option(
+    "--set",
+    "settings",
+    multiple=True,
+    metavar="KEY=VALUE",
+    help="Override any recipe field, value in TOML syntax (e.g. --set deviations.amplitude=0.05).",
+)
+@_prims_options
+@click.option("--strict", is_flag=True, help="Warnings fail too (exit 3, nothing written).")
+@_common
+def bake(groom, output, recipe_path, children, seed, settings, guides, scalp, strict, stages, as_json, quiet):
+    """Bake GROOM.usd: density map, child roots, multi-strand weights, clumps, deviations, widths.
+
+    Writes OUTPUT with the guides, the scalp (with its per-triangle density) and the bake data
+    (HairtoolBakeAPI), and OUTPUT_density.exr beside it where the scalp has UVs.
+    """
+    from hairtool import api
+    from hairtool.recipe import parse_set_option
+
+    overrides = dict(parse_set_option(text) for text in settings)
+    if children is not None:
+        overrides["children.count"] = children
+    if seed is not None:
+        overrides["children.seed"] = seed
+    report = api.bake(
+        groom,
+        output,
+        guides,
+        scalp,
+        recipe_path=recipe_path,
+        overrides=overrides,
+        strict=strict,
+        stages=stages,
+    )
+    _print_findings(report, quiet or as_json)
+    if not (quiet or as_json):
+        c = report.counts
+        _out.print(
+            f"wrote {', '.join([output] + [w for w in report.written if w.endswith('.exr')])}: "
+            f"{c['children']} children, {c['clumps']} clumps from {c['curves']} guides "
+            f"in {sum(report.timings.values()):.2f} s"
+        )
+    return report, EXIT_OK
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()

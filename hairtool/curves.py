@@ -164,6 +164,8 @@ class Scalp:
         face_ids: (F,) int32 source polygon of each triangle.
         mesh_ids: (F,) int32 index into ``mesh_names`` (several meshes may form one scalp).
         mesh_names: source prim paths.
+        primvars: other numeric primvars (e.g. a painted density), per triangle corner:
+            (F, 3) for scalars, (F, 3, K) for K-vectors, whatever their USD interpolation.
     """
 
     vertices: np.ndarray
@@ -173,6 +175,7 @@ class Scalp:
     face_ids: np.ndarray
     mesh_ids: np.ndarray
     mesh_names: tuple[str, ...]
+    primvars: Mapping[str, np.ndarray] = field(default_factory=dict)
 
     @property
     def num_triangles(self) -> int:

@@ -282,6 +282,17 @@ def _check_raw_mesh(file: str, raw) -> list[Finding]:
         "varying": len(raw.points),
         "faceVarying": len(fi),
     }
+    for name in list(raw.primvars):
+        pv = raw.primvars[name]
+        if pv.interpolation not in sizes or len(pv.values) != sizes[pv.interpolation]:
+            add(
+                WARNING,
+                "primvar-count",
+                f"primvars:{name}",
+                f"has {len(pv.values)} values, which does not fit {pv.interpolation} interpolation: "
+                "not carried",
+            )
+            del raw.primvars[name]
     for attr, values, interp in (
         ("primvars:st", raw.st, raw.st_interpolation),
         ("normals", raw.normals, raw.normals_interpolation),

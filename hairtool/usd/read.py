@@ -64,6 +64,7 @@ class RawMeshPrim:
     normals: np.ndarray | None
     normals_interpolation: str | None
     world_from_local: np.ndarray
+    primvars: dict[str, Primvar] = field(default_factory=dict)
 
 
 @dataclass
@@ -262,7 +263,22 @@ def read_raw_mesh(prim: Usd.Prim, time: float | None, cache: UsdGeom.XformCache)
     elif mesh.GetNormalsAttr().HasAuthoredValue():
         normals = _array(mesh.GetNormalsAttr().Get(tc), np.float32, (3,))
         normals_interp = str(mesh.GetNormalsInterpolation())
+    primvars = {}
+    for pv in api.GetPrimvarsWithAuthoredValues():
+        name = str(pv.GetPrimvarName())
+        if name in _OWN_PRIMVARS:
+            continue
+        try:
+            values = np.asarray(pv.ComputeFlattened(tc))
+        except Exception:
+            continue
+        if values.dtype.kind not in "biuf":
+            continue
+        if not pv.GetTypeName().isArray:
+            values = values[None]
+        primvars[name] = Primvar(values.astype(np.float32), str(pv.GetInterpolation()), str(pv.GetTypeName()))
     return RawMeshPrim(
+        primvars=primvars,
         path=str(prim.GetPath()),
         points=_array(mesh.GetPointsAttr().Get(tc), np.float32, (3,)),
         face_counts=_array(mesh.GetFaceVertexCountsAttr().Get(tc), np.int64),
@@ -383,6 +399,9 @@ def normalize_scalp(raws: Sequence[RawMeshPrim], frame: np.ndarray) -> Scalp | N
     if not raws:
         return None
     verts, tris, uvs, normals, face_ids, mesh_ids = [], [], [], [], [], []
+    # primvars present on every mesh, per corner
+    names = set.intersection(*(set(r.primvars) for r in raws))
+    corner_primvars: dict[str, list] = {name: [] for name in sorted(names)}
     base = 0
     have_uvs = all(r.st is not None for r in raws)
     for k, raw in enumerate(raws):
@@ -404,6 +423,9 @@ def normalize_scalp(raws: Sequence[RawMeshPrim], frame: np.ndarray) -> Scalp | N
                 pass  # authored normals are explicit directions: keep them
         else:
             n = vertex_normals(v, corner_v)[corner_v]
+        for name in corner_primvars:
+            pv = raw.primvars[name]
+            corner_primvars[name].append(_per_corner(pv.values, pv.interpolation, corner_v, corner_fv, fids))
         verts.append(v)
         tris.append(corner_v + base)
         normals.append(n.astype(np.float32))
@@ -418,6 +440,7 @@ def normalize_scalp(raws: Sequence[RawMeshPrim], frame: np.ndarray) -> Scalp | N
         face_ids=np.concatenate(face_ids),
         mesh_ids=np.concatenate(mesh_ids),
         mesh_names=tuple(r.path for r in raws),
+        primvars={name: np.concatenate(parts).astype(np.float32) for name, parts in corner_primvars.items()},
     )
 
 

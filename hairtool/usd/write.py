@@ -9,7 +9,7 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 
 import numpy as np
 from pxr import Gf, Sdf, Usd, UsdGeom, Vt
@@ -145,11 +145,15 @@ def write_curves(
 
 
 def write_scalp(
-    stage: Usd.Stage, scalp: Scalp, vertices_by_time: Mapping[float, np.ndarray] | None = None
+    stage: Usd.Stage,
+    scalp: Scalp,
+    vertices_by_time: Mapping[float, np.ndarray] | None = None,
+    face_primvars: Mapping[str, np.ndarray] | None = None,
 ) -> None:
     """Author the scalp as one triangle Mesh per source mesh (faceVarying ``st`` and normals).
 
-    ``vertices_by_time`` ({time code: (V, 3)}) time-samples the points (a moving head).
+    ``vertices_by_time`` ({time code: (V, 3)}) time-samples the points (a moving head);
+    ``face_primvars`` ({name: (F,) float}) become uniform float primvars (one per triangle).
     """
     for k, name in enumerate(scalp.mesh_names):
         sel = scalp.mesh_ids == k
@@ -186,6 +190,8 @@ def write_groom(
     points_by_time: Mapping[float, np.ndarray] | None = None,
     guides: Curves | None = None,
     scalp_vertices_by_time: Mapping[float, np.ndarray] | None = None,
+    scalp_face_primvars: Mapping[str, np.ndarray] | None = None,
+    extra: Callable[[Usd.Stage], list[str]] | None = None,
 ) -> list[str]:
     """Write a groom: one BasisCurves prim per guide group (at the group's name) and the scalp.
 
@@ -195,6 +201,8 @@ def write_groom(
         points_by_time: optional {time code: (P, 3)} guide points for an animated groom.
         guides: write these curves instead of ``groom.guides`` (same groups).
         scalp_vertices_by_time: optional {time code: (V, 3)} scalp vertices (a moving head).
+        scalp_face_primvars: optional {name: (F,)} per-triangle values authored on the scalp.
+        extra: called with the stage before it is saved, to author more (returns prim paths).
     Returns:
         The prim paths written.
     """
@@ -216,8 +224,10 @@ def write_groom(
             write_curves(stage, name, part, points_by_time=by_time)
             written.append(name)
         if groom.scalp is not None:
-            write_scalp(stage, groom.scalp, scalp_vertices_by_time)
+            write_scalp(stage, groom.scalp, scalp_vertices_by_time, scalp_face_primvars)
             written += list(groom.scalp.mesh_names)
+        if extra is not None:
+            written += extra(stage)
         if points_by_time or scalp_vertices_by_time:
             times = sorted(points_by_time or scalp_vertices_by_time)
             stage.SetStartTimeCode(times[0])
