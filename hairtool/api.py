@@ -221,12 +221,20 @@ def bake(
                     "hairtool:source": os.fspath(path),
                 },
             )
-    recorded["_density_map"] = os.path.basename(density_map)
     baked = type(baked)(**{**baked.__dict__, "recipe": recorded})
 
     def author(stage) -> list[str]:
         root = _root_of(list(groom.guides.group_names))
-        return [write_bake(stage, root, baked, list(groom.guides.group_names), list(groom.scalp.mesh_names))]
+        return [
+            write_bake(
+                stage,
+                root,
+                baked,
+                list(groom.guides.group_names),
+                list(groom.scalp.mesh_names),
+                density_map=os.path.basename(density_map),
+            )
+        ]
 
     with stages.stage("write", f"writing {out}"):
         report.written = write_groom(

@@ -67,3 +67,13 @@ def sample_groom() -> Path:
     if not SAMPLE.exists():
         pytest.fail(f"{SAMPLE} is missing: run python sample_assets/make_sample_groom.py")
     return SAMPLE
+
+
+def usd_validation_errors(path) -> list[str]:
+    """usd-core's own validators (UsdValidation, what usdchecker runs) on a file: error messages."""
+    import hairtool.usd  # noqa: F401  (registers hairtool's schemas before the registry is built)
+    from pxr import Usd, UsdValidation
+
+    validators = UsdValidation.ValidationRegistry().GetOrLoadAllValidators()
+    errors = UsdValidation.ValidationContext(validators).Validate(Usd.Stage.Open(str(path)))
+    return [f"{e.GetType()}: {e.GetMessage()}" for e in errors]

@@ -7,7 +7,7 @@ import subprocess
 import sys
 
 import pytest
-from conftest import FIXTURES
+from conftest import FIXTURES, usd_validation_errors
 
 BAD = {
     # fixture: (rule, text the message must contain)
@@ -122,6 +122,7 @@ def test_cli_help_json_and_exit_codes(cli, sample_groom, tmp_path):
     payload = json.loads(result.stdout)
     assert payload["output"] == str(out) and out.exists()
     assert "write" in payload["timings"]
+    assert usd_validation_errors(out) == []
     quiet = cli("convert", sample_groom, "-o", out, "--quiet")
     assert quiet.exit_code == 0 and quiet.output == ""
 

@@ -1,5 +1,11 @@
 """The USD edge of hairtool: the only package that imports ``pxr``."""
 
+from hairtool.usd import schemas
+
+schemas.register()  # before anything builds USD's schema registry
+
+# isort: split
+
 from hairtool.usd.read import GroomSelection, read_groom, read_guide_points, scan_stage
 from hairtool.usd.write import write_curves, write_groom
 

@@ -79,7 +79,12 @@ def _author_primvars(prim, table: dict, bake: Bake) -> None:
 
 
 def write_bake(
-    stage: Usd.Stage, root: str, bake: Bake, guide_prims: list[str], scalp_prims: list[str]
+    stage: Usd.Stage,
+    root: str,
+    bake: Bake,
+    guide_prims: list[str],
+    scalp_prims: list[str],
+    density_map: str = "",
 ) -> str:
     """Author ``bake`` under ``root`` (e.g. ``/Groom``); returns the bake prim path."""
     schemas.register()
@@ -100,7 +105,7 @@ def write_bake(
     scope.GetAttribute("hairtool:bake:guideValid").Set(
         Vt.IntArray.FromNumpy(bake.guide_valid.astype(np.int32))
     )
-    scope.GetAttribute("hairtool:bake:densityMap").Set(bake.recipe.get("_density_map", ""))
+    scope.GetAttribute("hairtool:bake:densityMap").Set(density_map)
 
     for sub, api_name, table, pts, normals in (
         ("children", schemas.CHILDREN_API, _CHILD_PRIMVARS, bake.root_position, bake.root_normal),

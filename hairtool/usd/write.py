@@ -181,6 +181,15 @@ def write_scalp(
             st.Set(
                 Vt.Vec2fArray.FromNumpy(np.ascontiguousarray(scalp.uvs[sel].reshape(-1, 2), dtype=np.float32))
             )
+        api = UsdGeom.PrimvarsAPI(mesh)
+        for pv_name, corner_values in scalp.primvars.items():
+            values = np.ascontiguousarray(corner_values[sel], dtype=np.float32)
+            if values.ndim == 2:  # scalars per corner
+                pv = api.CreatePrimvar(pv_name, Sdf.ValueTypeNames.FloatArray, UsdGeom.Tokens.faceVarying)
+                pv.Set(Vt.FloatArray.FromNumpy(values.reshape(-1)))
+        for pv_name, face_values in (face_primvars or {}).items():
+            pv = api.CreatePrimvar(pv_name, Sdf.ValueTypeNames.FloatArray, UsdGeom.Tokens.uniform)
+            pv.Set(Vt.FloatArray.FromNumpy(np.ascontiguousarray(np.asarray(face_values)[sel], dtype=np.float32)))
 
 
 def write_groom(
