@@ -223,18 +223,29 @@ def bake(
             )
     baked = type(baked)(**{**baked.__dict__, "recipe": recorded})
 
+    with stages.stage("interpolate", f"interpolating {baked.num_children} children"):
+        from hairtool.interpolate import Interpolator
+        from hairtool.lod import interpolate_levels
+
+        interpolator = Interpolator(baked, groom.guides, recorded, groom.meters_per_unit)
+        levels = interpolate_levels(interpolator)
+    report.counts["levels"] = [
+        {"strands": int(lv.widths.shape[0]), "points": int(lv.widths.size)} for lv in levels
+    ]
+
     def author(stage) -> list[str]:
+        from hairtool.usd.hair_io import write_hair
+
         root = _root_of(list(groom.guides.group_names))
-        return [
-            write_bake(
-                stage,
-                root,
-                baked,
-                list(groom.guides.group_names),
-                list(groom.scalp.mesh_names),
-                density_map=os.path.basename(density_map),
-            )
-        ]
+        bake_prim = write_bake(
+            stage,
+            root,
+            baked,
+            list(groom.guides.group_names),
+            list(groom.scalp.mesh_names),
+            density_map=os.path.basename(density_map),
+        )
+        return [bake_prim, *write_hair(stage, root, levels, recorded["output"]["curve_type"])]
 
     with stages.stage("write", f"writing {out}"):
         report.written = write_groom(
@@ -251,3 +262,71 @@ def bake(
 def _unit_name(meters_per_unit: float) -> str:
     names = {1.0: "m", 0.01: "cm", 0.001: "mm", 0.1: "dm", 0.0254: "inch"}
     return names.get(round(meters_per_unit, 6), f"({meters_per_unit:g} m)")
+
+
+def interpolate(
+    baked: str | os.PathLike,
+    output: str | os.PathLike,
+    posed: str | os.PathLike | None = None,
+    *,
+    stages: Stages | None = None,
+) -> Report:
+    """Re-apply the bake data stored in ``baked`` to the guides of ``posed`` (default: the rest pose).
+
+    Every time sample of the posed guides gives a time sample of the output points, with the
+    same strands, in the same order, at every frame. The posed file must hold the baked guide
+    prims (same paths and vertex counts).
+    """
+    from hairtool.interpolate import Interpolator
+    from hairtool.lod import interpolate_levels
+    from hairtool.usd import read_guide_points, write_groom
+    from hairtool.usd.bake_io import read_bake
+    from hairtool.usd.hair_io import write_hair
+    from hairtool.usd.read import open_stage
+
+    stages = stages or Stages(show=False)
+    file = os.fspath(baked)
+    report = Report("interpolate", file, output=os.fspath(output))
+    with stages.stage("read_bake", f"reading the bake in {file}"):
+        baked_data, guide_paths, scalp_paths = read_bake(open_stage(file), file)
+    groom, findings = load(file, guide_paths, scalp_paths, stages=stages)
+    _describe(report, groom)
+    report.findings = findings
+    by_time = None
+    guides = groom.guides
+    if posed is not None:
+        posed_file = os.fspath(posed)
+        with stages.stage("read_pose", f"reading guides from {posed_file}"):
+            pose, pose_findings = load(posed_file, guide_paths, (), stages=stages)
+            report.findings += pose_findings
+            if not np.array_equal(pose.guides.counts, groom.guides.counts):
+                raise InputError(
+                    f"{posed_file}: the guides' vertex counts differ from the baked guides in {file} "
+                    f"({pose.guides.num_curves} curves / {pose.guides.num_points} points vs "
+                    f"{groom.guides.num_curves} / {groom.guides.num_points})"
+                )
+            if pose.time_codes:
+                frames = read_guide_points(posed_file, guide_paths, list(pose.time_codes))
+                by_time = dict(zip(pose.time_codes, frames, strict=True))
+            else:
+                guides = pose.guides
+        report.counts["frames"] = len(by_time) if by_time else 1
+    interpolator = Interpolator(baked_data, groom.guides, baked_data.recipe, groom.meters_per_unit)
+    with stages.stage("interpolate", "interpolating"):
+        if by_time is None and guides is not groom.guides:
+            levels = interpolate_levels(interpolator, {0.0: guides.points})
+            for lv in levels:  # one static pose
+                lv.points = next(iter(lv.points.values()))
+        else:
+            levels = interpolate_levels(interpolator, by_time)
+    report.counts["levels"] = [
+        {"strands": int(lv.widths.shape[0]), "points": int(lv.widths.size)} for lv in levels
+    ]
+
+    def author(stage) -> list[str]:
+        return write_hair(stage, _root_of(guide_paths), levels, baked_data.recipe["output"]["curve_type"])
+
+    with stages.stage("write", f"writing {os.fspath(output)}"):
+        report.written = write_groom(output, groom, points_by_time=by_time, guides=guides, extra=author)
+    report.timings = dict(stages.timings)
+    return report

@@ -216,5 +216,33 @@ def bake(groom, output, recipe_path, children, seed, settings, guides, scalp, st
     return report, EXIT_OK
 
 
+@main.command()
+@click.argument("baked", type=click.Path(dir_okay=False))
+@click.option(
+    "-o", "--output", required=True, type=click.Path(dir_okay=False), help="OUT.usda / .usdc / .usd"
+)
+@click.option(
+    "--guides",
+    "posed",
+    type=click.Path(dir_okay=False),
+    help="POSED.usd holding the baked guide prims in a new pose (time samples give frames).",
+)
+@_common
+def interpolate(baked, output, posed, stages, as_json, quiet):
+    """Re-apply the bake data in BAKED.usd to new guide poses, without re-baking.
+
+    Animated (time-sampled) guides give time-sampled hair: every frame, same strands, same order.
+    """
+    from hairtool import api
+
+    report = api.interpolate(baked, output, posed, stages=stages)
+    _print_findings(report, quiet or as_json)
+    if not (quiet or as_json):
+        levels = ", ".join(f"{lv['strands']} strands" for lv in report.counts["levels"])
+        frames = report.counts.get("frames", 1)
+        _out.print(f"wrote {output}: {levels} x {frames} frame(s) in {sum(report.timings.values()):.2f} s")
+    return report, EXIT_OK
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()

@@ -98,6 +98,7 @@ def write_curves(
     curves: Curves,
     *,
     points_by_time: Mapping[float, np.ndarray] | None = None,
+    wrap: str = "nonperiodic",
 ) -> UsdGeom.BasisCurves:
     """Author ``curves`` (all of one basis) as one BasisCurves prim.
 
@@ -107,6 +108,7 @@ def write_curves(
         curves: the curves; ``widths`` (diameters) are written with vertex interpolation.
         points_by_time: optional {time code: (P, 3) points}; then points and extent are
             time-sampled and ``curves.points`` is not written.
+        wrap: "nonperiodic", or "pinned" for B-splines that must start and end on their end points.
     """
     codes = np.unique(curves.basis)
     if len(codes) > 1:
@@ -120,7 +122,7 @@ def write_curves(
     prim.CreateTypeAttr(curve_type)
     if basis:
         prim.CreateBasisAttr(basis)
-    prim.CreateWrapAttr("nonperiodic")
+    prim.CreateWrapAttr(wrap)
     prim.CreateCurveVertexCountsAttr(
         Vt.IntArray.FromNumpy(np.ascontiguousarray(curves.counts, dtype=np.int32))
     )
@@ -189,7 +191,9 @@ def write_scalp(
                 pv.Set(Vt.FloatArray.FromNumpy(values.reshape(-1)))
         for pv_name, face_values in (face_primvars or {}).items():
             pv = api.CreatePrimvar(pv_name, Sdf.ValueTypeNames.FloatArray, UsdGeom.Tokens.uniform)
-            pv.Set(Vt.FloatArray.FromNumpy(np.ascontiguousarray(np.asarray(face_values)[sel], dtype=np.float32)))
+            pv.Set(
+                Vt.FloatArray.FromNumpy(np.ascontiguousarray(np.asarray(face_values)[sel], dtype=np.float32))
+            )
 
 
 def write_groom(

@@ -1,0 +1,86 @@
+"""LOD chain (seed: "fewer lines, thicker lines, fewer segments; procedural or artist maps")."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from hairtool.bake import Bake
+from hairtool.curves import Primvar
+from hairtool.interpolate import Interpolator
+
+
+@dataclass(frozen=True)
+class LevelPlan:
+    """Which children a level keeps, with how many points and what width factor."""
+
+    children: np.ndarray  # (N_l,) int64 indices into the bake's children
+    points: int
+    width_multiplier: np.ndarray  # (N_l,) float
+    distance: float
+
+
+def plan_levels(bake: Bake, recipe: dict) -> list[LevelPlan]:
+    """Children of each level: rank < fraction x (artist LOD density map); widths x the coverage factor.
+
+    A level's width factor is its ``width_scale`` or, where that is 0, 1/sqrt(fraction) (the
+    total projected width of the kept strands matches the full groom's), times the artist width map.
+    """
+    plans = []
+    for i, level in enumerate(recipe["lod"]):
+        fraction = float(level["fraction"])
+        keep_prob = np.full(bake.num_children, fraction)
+        if bake.lod_density is not None:
+            keep_prob = keep_prob * bake.lod_density[:, i]
+        children = np.flatnonzero(bake.lod_rank < keep_prob)
+        scale = float(level["width_scale"]) or 1.0 / np.sqrt(fraction)
+        mult = np.full(len(children), scale)
+        if bake.lod_width is not None:
+            mult = mult * bake.lod_width[children, i]
+        plans.append(LevelPlan(children, int(level["points"]), mult, float(level["distance"])))
+    return plans
+
+
+def level_primvars(bake: Bake, children: np.ndarray) -> dict[str, Primvar]:
+    """Uniform primvars a renderer or a later tool needs on the output curves."""
+    dominant = bake.guide_indices[children, np.argmax(bake.guide_weights[children], axis=1)]
+    out = {
+        "hairtool:childId": Primvar(children.astype(np.int32), "uniform", "int[]"),
+        "hairtool:guide": Primvar(dominant.astype(np.int32), "uniform", "int[]"),
+        "hairtool:clumpId": Primvar(bake.clump_id[children].astype(np.int32), "uniform", "int[]"),
+        "hairtool:group": Primvar(bake.group[children].astype(np.int32), "uniform", "int[]"),
+    }
+    if bake.root_uv is not None:
+        out["hairtool:rootUV"] = Primvar(bake.root_uv[children].astype(np.float32), "uniform", "texCoord2f[]")
+    return out
+
+
+def interpolate_levels(
+    interpolator: Interpolator,
+    guide_points_by_time: Mapping[float, np.ndarray] | None = None,
+):
+    """All LOD levels as :class:`hairtool.usd.hair_io.HairLevel`, static or per time code."""
+    from hairtool.usd.hair_io import HairLevel
+
+    bake, recipe = interpolator.bake, interpolator.recipe
+    levels = []
+    for plan in plan_levels(bake, recipe):
+        if guide_points_by_time:
+            frames = {}
+            widths = None
+            for t, pts in guide_points_by_time.items():
+                frames[t], widths = interpolator(
+                    pts,
+                    num_samples=plan.points,
+                    children=plan.children,
+                    width_multiplier=plan.width_multiplier,
+                )
+            points = frames
+        else:
+            points, widths = interpolator(
+                None, num_samples=plan.points, children=plan.children, width_multiplier=plan.width_multiplier
+            )
+        levels.append(HairLevel(points, widths, plan.distance, level_primvars(bake, plan.children)))
+    return levels
