@@ -29,7 +29,14 @@ def _recipe(**overrides):
 
 def _check_invariants(groom: Groom, b: Bake, n: int) -> None:
     assert b.num_children == n
-    for name in ("root_position", "root_normal", "root_tangent", "guide_weights", "clump_offset", "deviation"):
+    for name in (
+        "root_position",
+        "root_normal",
+        "root_tangent",
+        "guide_weights",
+        "clump_offset",
+        "deviation",
+    ):
         assert np.isfinite(getattr(b, name)).all(), name
     w = b.guide_weights.astype(np.float64)
     assert (w >= 0).all() and np.allclose(w.sum(axis=1), 1.0, atol=1e-6)
@@ -63,7 +70,14 @@ def test_same_seed_same_bytes_other_seed_differs(sample):
     a = bake(sample, _recipe(**{"children.count": 2000, "children.seed": 5}))
     b = bake(sample, _recipe(**{"children.count": 2000, "children.seed": 5}))
     c = bake(sample, _recipe(**{"children.count": 2000, "children.seed": 6}))
-    for name in ("root_position", "guide_indices", "guide_weights", "clump_offset", "deviation", "width_scale"):
+    for name in (
+        "root_position",
+        "guide_indices",
+        "guide_weights",
+        "clump_offset",
+        "deviation",
+        "width_scale",
+    ):
         assert getattr(a, name).tobytes() == getattr(b, name).tobytes(), name
     assert a.root_position.tobytes() != c.root_position.tobytes()
 
@@ -102,8 +116,11 @@ def _flat_groom(guide_roots, lengths=None, scalp_size=10.0):
     r = np.asarray(guide_roots, np.float64)
     lengths = np.ones(len(r)) if lengths is None else np.asarray(lengths, np.float64)
     pts = np.concatenate([np.stack([p, p + [0, h / 2, 0], p + [0, h, 0]]) for p, h in zip(r, lengths)])
-    curves = Curves(points=pts.astype(np.float32), counts=np.full(len(r), 3, np.int32),
-                    basis=np.full(len(r), Basis.LINEAR, np.int8))
+    curves = Curves(
+        points=pts.astype(np.float32),
+        counts=np.full(len(r), 3, np.int32),
+        basis=np.full(len(r), Basis.LINEAR, np.int8),
+    )
     s = scalp_size
     verts = np.array([[-s, 0, -s], [-s, 0, s], [s, 0, s], [s, 0, -s], [0, 0, 0]], np.float32)
     tris = np.array([[0, 1, 4], [1, 2, 4], [2, 3, 4], [3, 0, 4]], np.int32)
