@@ -1,4 +1,4 @@
-"""Interpolation of final hair: kernel twin, reproduction of guides, invariants, LOD, animation, USD output."""
+"""Interpolation of final hair: kernel twin, guide reproduction, invariants, LOD, animation, USD output."""
 
 from __future__ import annotations
 
@@ -202,7 +202,7 @@ def test_invariants_on_the_sample(sample):
 
 
 def test_deviations_grow_toward_the_tip_and_strays_deviate_more(sample):
-    b0, i0 = _setup(sample, **{"deviations.amplitude": 0.0, "deviations.stray_fraction": 0.0})
+    _, i0 = _setup(sample, **{"deviations.amplitude": 0.0, "deviations.stray_fraction": 0.0})
     b1, i1 = _setup(sample, **{"deviations.amplitude": 0.05, "deviations.stray_fraction": 0.05})
     p0, _ = i0()
     p1, _ = i1()
