@@ -199,28 +199,26 @@ def bake(
     recorded = recipe_to_dict(recipe)
     out = os.fspath(output)
     density_map = ""
+    maps_written: list[str] = []
     if groom.scalp.uvs is not None:
-        from hairtool.image import write_image
-        from hairtool.maps import face_map_to_image
-
-        with stages.stage("density_map", "writing the density map"):
-            res = recipe.density.map_resolution
-            image, coverage = face_map_to_image(groom.scalp, baked.density, res)
+        with stages.stage("maps", "writing the baked maps"):
             stem = os.path.splitext(out)[0]
-            density_map = f"{stem}_density.exr"
             units = f"hairs per {_unit_name(groom.meters_per_unit)}^2"
-            pixels = np.concatenate(
-                [np.asarray(image).reshape(res, res, -1)[..., :1], coverage[..., None]], axis=2
-            )
-            write_image(
-                density_map,
-                pixels,
-                metadata={
-                    "hairtool:units": units,
-                    "hairtool:map": "density",
-                    "hairtool:source": os.fspath(path),
-                },
-            )
+            maps = {
+                "density": (baked.density, units),
+                "combination": (baked.combination_face, "0 multi-strand, 1 clump"),
+            }
+            for name, (values, unit) in maps.items():
+                maps_written.append(
+                    _write_uv_map(
+                        f"{stem}_{name}.exr",
+                        groom.scalp,
+                        values,
+                        recipe.density.map_resolution,
+                        {"hairtool:units": unit, "hairtool:map": name, "hairtool:source": os.fspath(path)},
+                    )
+                )
+            density_map = maps_written[0]
     baked = type(baked)(**{**baked.__dict__, "recipe": recorded})
 
     with stages.stage("interpolate", f"interpolating {baked.num_children} children"):
@@ -249,14 +247,32 @@ def bake(
 
     with stages.stage("write", f"writing {out}"):
         report.written = write_groom(
-            out, groom, scalp_face_primvars={"hairtool:density": baked.density}, extra=author
+            out,
+            groom,
+            scalp_face_primvars={
+                "hairtool:density": baked.density,
+                "hairtool:combination": baked.combination_face,
+            },
+            extra=author,
         )
-    if density_map:
-        report.written.append(density_map)
+    report.written += maps_written
     report.counts["children"] = baked.num_children
     report.counts["clumps"] = int(len(baked.clump_position))
     report.timings = dict(stages.timings)
     return report
+
+
+def _write_uv_map(path: str, scalp, face_values: np.ndarray, resolution: int, metadata: dict) -> str:
+    """A per-triangle map as a float EXR in UV space: channel Y the value, A the UV coverage."""
+    from hairtool.image import write_image
+    from hairtool.maps import face_map_to_image
+
+    image, coverage = face_map_to_image(scalp, np.asarray(face_values, np.float32), resolution)
+    pixels = np.concatenate(
+        [np.asarray(image).reshape(resolution, resolution, -1)[..., :1], coverage[..., None]], axis=2
+    )
+    write_image(path, pixels, metadata=metadata)
+    return path
 
 
 def _unit_name(meters_per_unit: float) -> str:
