@@ -33,6 +33,7 @@ BAD = {
     ),
     "no_curves": (None, "holds no BasisCurves prim"),
     "not_usd": (None, "not a readable USD stage"),
+    "wrong_type": (None, "/Groom/guides.curveVertexCounts: has type float[] but the schema needs int[]"),
 }
 WARN = {
     "zero_length": ("strand-length", "1 strands have zero length"),

@@ -199,8 +199,53 @@ def _time(time: float | None) -> Usd.TimeCode:
     return Usd.TimeCode.EarliestTime() if time is None else Usd.TimeCode(time)
 
 
+class AttributeTypeError(Exception):
+    """An attribute authored with a type other than its schema's (raised as InputError by the readers)."""
+
+    def __init__(self, prim: str, attribute: str, found: str, expected: str) -> None:
+        super().__init__(f"{prim}.{attribute}: has type {found} but the schema needs {expected}")
+        self.prim, self.attribute = prim, attribute
+
+
+_VEC3 = (
+    "point3f[]",
+    "float3[]",
+    "vector3f[]",
+    "normal3f[]",
+    "point3d[]",
+    "double3[]",
+    "vector3d[]",
+    "normal3d[]",
+)
+_EXPECTED_TYPES = {
+    "points": _VEC3,
+    "normals": _VEC3,
+    "curveVertexCounts": ("int[]",),
+    "faceVertexCounts": ("int[]",),
+    "faceVertexIndices": ("int[]",),
+    "holeIndices": ("int[]",),
+    "widths": ("float[]", "double[]", "half[]"),
+    "primvars:st": ("texCoord2f[]", "float2[]", "texCoord2d[]", "double2[]", "texCoord2h[]", "half2[]"),
+    "primvars:widths": ("float[]", "double[]", "half[]"),
+    "primvars:normals": _VEC3,
+}
+
+
+def _check_types(prim: Usd.Prim) -> None:
+    """Raise AttributeTypeError for a key attribute authored with the wrong type."""
+    for name, expected in _EXPECTED_TYPES.items():
+        attr = prim.GetAttribute(name)
+        if attr and attr.HasAuthoredValue():
+            # the authored spec's type (the attribute itself reports the schema's type)
+            stack = attr.GetPropertyStack(Usd.TimeCode.Default())
+            found = str(stack[0].typeName) if stack else str(attr.GetTypeName())
+            if found not in expected:
+                raise AttributeTypeError(str(prim.GetPath()), name, found, " or ".join(expected))
+
+
 def read_raw_curves(prim: Usd.Prim, time: float | None, cache: UsdGeom.XformCache) -> RawCurvesPrim:
     """The authored values of one BasisCurves prim at ``time``."""
+    _check_types(prim)
     tc = _time(time)
     curves = UsdGeom.BasisCurves(prim)
     points_attr = curves.GetPointsAttr()
@@ -246,6 +291,7 @@ def read_raw_curves(prim: Usd.Prim, time: float | None, cache: UsdGeom.XformCach
 
 def read_raw_mesh(prim: Usd.Prim, time: float | None, cache: UsdGeom.XformCache) -> RawMeshPrim:
     """The authored values of one Mesh prim at ``time``."""
+    _check_types(prim)
     tc = _time(time)
     mesh = UsdGeom.Mesh(prim)
     api = UsdGeom.PrimvarsAPI(prim)
@@ -407,7 +453,9 @@ def normalize_scalp(raws: Sequence[RawMeshPrim], frame: np.ndarray) -> Scalp | N
     for k, raw in enumerate(raws):
         m = raw.world_from_local @ frame
         corner_fv, fids = triangulate(raw.face_counts, raw.face_indices, raw.holes)
-        if raw.orientation == "leftHanded":
+        # counter-clockwise seen from outside in world space: a leftHanded mesh, or a mirroring
+        # transform (negative determinant), reverses the winding; both together cancel
+        if (raw.orientation == "leftHanded") != (np.linalg.det(m[:3, :3]) < 0):
             corner_fv = corner_fv[:, [0, 2, 1]]
         corner_v = raw.face_indices[corner_fv]
         v = _apply(raw.points, m)
@@ -417,10 +465,8 @@ def normalize_scalp(raws: Sequence[RawMeshPrim], frame: np.ndarray) -> Scalp | N
             )
         if raw.normals is not None:
             n = _per_corner(raw.normals, raw.normals_interpolation, corner_v, corner_fv, fids)
-            normal_m = np.linalg.inv(m[:3, :3]).T
+            normal_m = np.linalg.pinv(m[:3, :3]).T  # inverse transpose (pinv: never fails on a zero scale)
             n = unit(n.reshape(-1, 3).astype(np.float64) @ normal_m).reshape(-1, 3, 3)
-            if raw.orientation == "leftHanded":
-                pass  # authored normals are explicit directions: keep them
         else:
             n = vertex_normals(v, corner_v)[corner_v]
         for name in corner_primvars:
@@ -490,8 +536,11 @@ def read_groom(
     stage = open_stage(file)
     guide_prims, scalp_prims = select_prims(stage, file, guides, scalp, all_prims=all_prims)
     cache = UsdGeom.XformCache(_time(time))
-    raw_curves = [read_raw_curves(p, time, cache) for p in guide_prims]
-    raw_meshes = [read_raw_mesh(p, time, cache) for p in scalp_prims]
+    try:
+        raw_curves = [read_raw_curves(p, time, cache) for p in guide_prims]
+        raw_meshes = [read_raw_mesh(p, time, cache) for p in scalp_prims]
+    except AttributeTypeError as exc:
+        raise InputError(f"{file}:{exc}") from None
     findings = validate.check_raw(file, raw_curves, raw_meshes)
     validate.raise_on_errors(file, findings, strict=False)
     stage_up = str(UsdGeom.GetStageUpAxis(stage))
