@@ -29,3 +29,7 @@ DEGENERATE_TRIANGLE_REL = 1e-6
 
 #: How many example elements a finding lists (the count is always complete).
 MAX_EXAMPLES = 5
+
+#: float32 spacing at the groom's largest coordinate above this fraction of the median strand
+#: length is reported: a strand then has fewer than 1000 distinct positions along it.
+FLOAT32_RESOLUTION_REL = 1e-3

@@ -77,3 +77,12 @@ def usd_validation_errors(path) -> list[str]:
     validators = UsdValidation.ValidationRegistry().GetOrLoadAllValidators()
     errors = UsdValidation.ValidationContext(validators).Validate(Usd.Stage.Open(str(path)))
     return [f"{e.GetType()}: {e.GetMessage()}" for e in errors]
+
+
+# Hypothesis profiles: "ci" (default, what .ci/run runs) and "long" (HYPOTHESIS_PROFILE=long).
+from hypothesis import HealthCheck, settings  # noqa: E402
+
+_SUPPRESS = [HealthCheck.too_slow, HealthCheck.function_scoped_fixture]
+settings.register_profile("ci", max_examples=20, deadline=None, suppress_health_check=_SUPPRESS)
+settings.register_profile("long", max_examples=400, deadline=None, suppress_health_check=_SUPPRESS)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
