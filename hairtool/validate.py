@@ -404,15 +404,19 @@ def check_groom(file: str, groom: Groom) -> list[Finding]:
     magnitude = float(np.abs(finite).max()) if len(finite) else 0.0
     resolution = magnitude * 2.0**-23
     if resolution > tol.FLOAT32_RESOLUTION_REL * median or (median == 0.0 and magnitude > 0.0):
+        loss = (
+            "all strands collapse"
+            if median == 0
+            else f"{resolution / median:.1%} of the median length {median:.3g}"
+        )
         out.append(
             Finding(
                 WARNING,
                 "float32-precision",
                 curves.group_names[0],
                 "points",
-                f"coordinates reach {magnitude:.3g}, where float32 resolves only {resolution:.3g}: "
-                f"{'all strands collapse' if median == 0 else f'{resolution / median:.1%} of the median strand length {median:.3g}'}"
-                "; move the groom near the origin (its transform) before baking",
+                f"coordinates reach {magnitude:.3g}, where float32 resolves only {resolution:.3g}: {loss}; "
+                "move the groom near the origin (its transform) before baking",
                 file=file,
             )
         )

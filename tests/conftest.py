@@ -71,8 +71,9 @@ def sample_groom() -> Path:
 
 def usd_validation_errors(path) -> list[str]:
     """usd-core's own validators (UsdValidation, what usdchecker runs) on a file: error messages."""
-    import hairtool.usd  # noqa: F401  (registers hairtool's schemas before the registry is built)
     from pxr import Usd, UsdValidation
+
+    import hairtool.usd  # noqa: F401  (registers hairtool's schemas before the registry is built)
 
     validators = UsdValidation.ValidationRegistry().GetOrLoadAllValidators()
     errors = UsdValidation.ValidationContext(validators).Validate(Usd.Stage.Open(str(path)))

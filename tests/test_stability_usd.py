@@ -29,7 +29,8 @@ def Xform "Groom"
         uniform token type = "cubic"
         uniform token basis = "bspline"
         int[] curveVertexCounts = [4, 5]
-        point3f[] points = [(0, 0, 0), (0, 1, 0), (0, 2, 0), (0, 3, 0), (1, 0, 0), (1, 1, 0), (1, 2, 0), (1, 3, 0), (1, 4, 0)]
+        point3f[] points = [(0, 0, 0), (0, 1, 0), (0, 2, 0), (0, 3, 0),
+            (1, 0, 0), (1, 1, 0), (1, 2, 0), (1, 3, 0), (1, 4, 0)]
         float[] widths = [0.01, 0.02] (interpolation = "uniform")
     }
 }
@@ -38,7 +39,10 @@ def Xform "Groom"
 MUTATIONS = [
     ("counts", lambda t, r: t.replace("[4, 5]", f"[4, {r % 9 + 6}]")),
     ("nan", lambda t, r: t.replace("(0, 2, 0)", "(0, nan, 0)" if r % 2 else "(inf, 2, 0)")),
-    ("no_points", lambda t, r: re.sub(r"\n\s*point3f\[\] points = \[\(0, 0, 0\).*", "", t)),
+    (
+        "no_points",
+        lambda t, r: re.sub(r"\n\s*point3f\[\] points = \[\(0, 0, 0\).*?\]\n", "\n", t, flags=re.S),
+    ),
     ("no_counts", lambda t, r: t.replace("int[] curveVertexCounts = [4, 5]", "")),
     ("counts_type", lambda t, r: t.replace("int[] curveVertexCounts", "float[] curveVertexCounts")),
     (
