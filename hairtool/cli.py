@@ -33,7 +33,7 @@ def _common(func):
                 report, exit_code = func(*args, stages=stages, as_json=as_json, quiet=quiet, **kwargs)
         except HairtoolError as exc:
             _fail(str(exc), exc.exit_code, as_json, getattr(exc, "issues", []))
-        except click.exceptions.Exit:
+        except (click.exceptions.Exit, click.ClickException):
             raise
         except Exception as exc:  # internal error: show where, exit 1
             _err.print(traceback.format_exc(), markup=False)
@@ -161,11 +161,38 @@ def convert(groom, output, guides, scalp, strict, meters_per_unit, up_axis, stag
     return report, EXIT_OK
 
 
-@main.command()
-@click.argument("groom", type=click.Path(dir_okay=False))
-@click.option(
-    "-o", "--output", required=True, type=click.Path(dir_okay=False), help="OUT.usda / .usdc / .usd"
+_FARM_OPTIONS = (
+    click.option(
+        "--scheduler",
+        metavar="ADDRESS|local",
+        help="Run the tasks on Dask distributed: a scheduler address, or 'local' for a LocalCluster.",
+    ),
+    click.option("--workers", type=int, default=2, show_default=True, help="Workers of a 'local' cluster."),
 )
+
+
+def _farm_options(func):
+    for option in reversed(_FARM_OPTIONS):
+        func = option(func)
+    return func
+
+
+def _progress_printer(what: str, show: bool):
+    if not show:
+        return None
+    return lambda done, total: _err.print(f"{what}: {done}/{total} tasks done", markup=False)
+
+
+@main.command()
+@click.argument("groom", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@click.option(
+    "-o",
+    "--output",
+    required=True,
+    type=click.Path(),
+    help="OUT.usda / .usdc / .usd (a folder for several grooms)",
+)
+@_farm_options
 @click.option(
     "--recipe", "recipe_path", type=click.Path(dir_okay=False), help="Recipe TOML (defaults otherwise)."
 )
@@ -181,12 +208,35 @@ def convert(groom, output, guides, scalp, strict, meters_per_unit, up_axis, stag
 @_prims_options
 @click.option("--strict", is_flag=True, help="Warnings fail too (exit 3, nothing written).")
 @_common
-def bake(groom, output, recipe_path, children, seed, settings, guides, scalp, strict, stages, as_json, quiet):
-    """Bake GROOM.usd: density map, child roots, multi-strand weights, clumps, deviations, widths.
+def bake(
+    groom,
+    output,
+    scheduler,
+    workers,
+    recipe_path,
+    children,
+    seed,
+    settings,
+    guides,
+    scalp,
+    strict,
+    stages,
+    as_json,
+    quiet,
+):
+    """Bake GROOM.usd: density map, child roots, multi-strand weights, clumps, deviations, widths,
+    then interpolate the final hair (every LOD level) and write it all.
 
-    Writes OUTPUT with the guides, the scalp (with its per-triangle density) and the bake data
-    (HairtoolBakeAPI), and OUTPUT_density.exr beside it where the scalp has UVs.
+    Writes OUTPUT with the guides, the scalp (with its per-triangle density), the bake data
+    (HairtoolBakeAPI) and the hair (/Groom/hair/lod*), and OUTPUT_density.exr and
+    OUTPUT_combination.exr beside it where the scalp has UVs.
+
+    Several grooms (or a quoted glob): OUTPUT is a folder, one task per groom (on Dask with
+    --scheduler), a summary of each at the end; a failed groom does not stop the others, and
+    the exit code is 3 if any failed.
     """
+    import glob
+
     from hairtool import api
     from hairtool.recipe import parse_set_option
 
@@ -195,6 +245,33 @@ def bake(groom, output, recipe_path, children, seed, settings, guides, scalp, st
         overrides["children.count"] = children
     if seed is not None:
         overrides["children.seed"] = seed
+    files = sorted(
+        {f for pattern in groom for f in (glob.glob(pattern) if glob.has_magic(pattern) else [pattern])}
+    )
+    if len(files) != 1 or scheduler or glob.has_magic(groom[0]):
+        from hairtool import farm
+
+        options = dict(
+            guides=guides, scalp=scalp, recipe_path=recipe_path, overrides=overrides, strict=strict
+        )
+        report = farm.bake_many(
+            files,
+            output,
+            scheduler=scheduler,
+            workers=workers,
+            options=options,
+            progress=_progress_printer("bake", not (quiet or as_json)),
+        )
+        if not (quiet or as_json):
+            for r in report.chunks:
+                _out.print(
+                    f"ok      {r['groom']}: {r['children']} children -> {r['output']} ({r['seconds']} s)"
+                )
+            for r in report.failed:
+                _out.print(f"FAILED  {r['groom']}: {r['error']}", markup=False)
+            _out.print(f"{len(report.chunks)} baked, {len(report.failed)} failed, in {report.seconds:.2f} s")
+        return report, EXIT_OK if report.ok else EXIT_INVALID_INPUT
+    groom = files[0]
     report = api.bake(
         groom,
         output,
@@ -227,14 +304,50 @@ def bake(groom, output, recipe_path, children, seed, settings, guides, scalp, st
     type=click.Path(dir_okay=False),
     help="POSED.usd holding the baked guide prims in a new pose (time samples give frames).",
 )
+@click.option(
+    "--frames", metavar="FIRST-LAST", help="Frames to interpolate in chunks, stitched with value clips."
+)
+@click.option("--chunk", type=int, default=24, show_default=True, help="Frames per task (with --frames).")
+@click.option(
+    "--resume", is_flag=True, help="Skip the chunks whose layer is already written (with --frames)."
+)
+@_farm_options
 @_common
-def interpolate(baked, output, posed, stages, as_json, quiet):
+def interpolate(baked, output, posed, frames, chunk, resume, scheduler, workers, stages, as_json, quiet):
     """Re-apply the bake data in BAKED.usd to new guide poses, without re-baking.
 
     Animated (time-sampled) guides give time-sampled hair: every frame, same strands, same order.
+    With --frames, the range is split into chunks of --chunk frames, one task each (in this process,
+    or on Dask with --scheduler), each writing one layer under OUTPUT_clips/, stitched into OUTPUT
+    with USD value clips; --resume re-runs only the missing chunks.
     """
     from hairtool import api
 
+    if frames:
+        from hairtool import farm
+
+        if posed is None:
+            raise click.UsageError("--frames needs --guides POSED.usd (the animated guides)")
+        report = farm.interpolate_frames(
+            baked,
+            posed,
+            output,
+            farm.parse_frames(frames),
+            chunk=chunk,
+            scheduler=scheduler,
+            workers=workers,
+            resume=resume,
+            progress=_progress_printer("interpolate", not (quiet or as_json)),
+        )
+        if not (quiet or as_json):
+            for r in report.failed:
+                _out.print(f"FAILED chunk {r['chunk']}: {r['error']}", markup=False)
+            _out.print(
+                f"{'wrote ' + output if report.ok else 'did not stitch ' + output}: {len(report.chunks)} "
+                f"chunks run, {len(report.skipped)} skipped, {len(report.failed)} failed, "
+                f"{report.workers} worker(s), {report.seconds:.2f} s ({report.per_frame_seconds:.3f} s/frame)"
+            )
+        return report, EXIT_OK if report.ok else EXIT_INTERNAL
     report = api.interpolate(baked, output, posed, stages=stages)
     _print_findings(report, quiet or as_json)
     if not (quiet or as_json):

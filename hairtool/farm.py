@@ -1,0 +1,335 @@
+"""Farm scale: many frames and many grooms on Dask distributed (an optional extra, ``hairtool[farm]``).
+
+Frames: :func:`interpolate_frames` splits a frame range into chunks; each chunk is one task that
+interpolates its frames and writes one USD layer (atomically: a layer that exists is complete);
+the layers are stitched into one output with USD value clips (``UsdUtils.StitchClips``), so
+consumers see one animated prim. The bake is loaded once per worker process, not once per frame.
+Without a scheduler the same task function runs in this process, in the same order, giving the
+same bytes. ``resume`` skips the chunks whose layer already exists.
+
+Grooms: :func:`bake_many` runs one bake per groom as a task and reports each result; a failed
+groom does not stop the others.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+import traceback
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hairtool.errors import HairtoolError, InputError, UsageError
+
+
+@dataclass(frozen=True)
+class Chunk:
+    """One task: frames [first, last] written to ``layer``."""
+
+    index: int
+    frames: tuple[float, ...]
+    layer: str
+
+
+@dataclass
+class FarmReport:
+    """What a farm run did (the ``--json`` object)."""
+
+    command: str
+    output: str
+    chunks: list[dict] = field(default_factory=list)
+    failed: list[dict] = field(default_factory=list)
+    skipped: list[int] = field(default_factory=list)
+    workers: int = 0
+    seconds: float = 0.0
+    per_frame_seconds: float = 0.0
+    ok: bool = True
+
+    def to_json(self) -> dict:
+        return {
+            "command": self.command,
+            "ok": self.ok,
+            "output": self.output,
+            "workers": self.workers,
+            "chunks": self.chunks,
+            "failed": self.failed,
+            "skipped": self.skipped,
+            "timings": {"total": round(self.seconds, 4), "per_frame": round(self.per_frame_seconds, 5)},
+        }
+
+
+def parse_frames(text: str) -> list[float]:
+    """``1001-1240`` (inclusive), ``1001-1240x2`` (step), ``1,5,9`` or one number."""
+    try:
+        frames: list[float] = []
+        for part in text.split(","):
+            part = part.strip()
+            if "-" in part[1:]:
+                head, _, tail = part[1:].partition("-")
+                head = part[0] + head
+                step = 1.0
+                if "x" in tail:
+                    tail, _, s = tail.partition("x")
+                    step = float(s)
+                a, b = float(head), float(tail)
+                if b < a or step <= 0:
+                    raise ValueError
+                frames += list(np.arange(a, b + step / 2, step))
+            else:
+                frames.append(float(part))
+        return sorted(set(frames))
+    except ValueError:
+        raise UsageError(f"--frames {text!r}: expected FIRST-LAST, FIRST-LASTxSTEP or a comma list") from None
+
+
+def plan_chunks(frames: Sequence[float], chunk: int, output: str) -> list[Chunk]:
+    """Chunks of ``chunk`` consecutive frames, each with its layer path next to ``output``."""
+    if chunk < 1:
+        raise UsageError("--chunk must be at least 1")
+    stem, _ = os.path.splitext(os.path.abspath(output))
+    folder = f"{stem}_clips"
+    return [
+        Chunk(i, tuple(frames[s : s + chunk]), os.path.join(folder, f"chunk_{i:04d}.usdc"))
+        for i, s in enumerate(range(0, len(frames), chunk))
+    ]
+
+
+# ------------------------------------------------------------------------------ worker side
+
+_WORKER_CACHE: dict[tuple, tuple] = {}
+
+
+def _load(baked: str):
+    """(interpolator, groom, guide paths): once per worker process and baked file version."""
+    key = (os.path.abspath(baked), os.path.getmtime(baked))
+    if key not in _WORKER_CACHE:
+        from hairtool.api import load
+        from hairtool.interpolate import Interpolator
+        from hairtool.usd.bake_io import read_bake
+        from hairtool.usd.read import open_stage
+
+        bake, guide_paths, scalp_paths = read_bake(open_stage(baked), baked)
+        groom, _ = load(baked, guide_paths, scalp_paths)
+        _WORKER_CACHE.clear()
+        _WORKER_CACHE[key] = (
+            Interpolator(bake, groom.guides, bake.recipe, groom.meters_per_unit),
+            groom,
+            guide_paths,
+        )
+    return _WORKER_CACHE[key]
+
+
+def run_chunk(baked: str, posed: str, chunk: Chunk, fail_frames: Sequence[float] = ()) -> dict:
+    """Interpolate one chunk's frames and write its layer (atomically). Returns a small summary.
+
+    ``fail_frames`` makes the task raise on those frames (for tests of retries and reporting).
+    """
+    from hairtool.lod import interpolate_levels
+    from hairtool.usd import read_guide_points, write_groom
+    from hairtool.usd.hair_io import write_hair
+
+    start = time.perf_counter()
+    if any(f in fail_frames for f in chunk.frames):
+        raise RuntimeError(f"chunk {chunk.index}: injected failure")
+    interpolator, groom, guide_paths = _load(baked)
+    points = read_guide_points(posed, guide_paths, list(chunk.frames))
+    for frame, p in zip(chunk.frames, points, strict=True):
+        if p.shape != groom.guides.points.shape:
+            raise InputError(
+                f"{posed}: frame {frame:g} has {len(p)} guide points, the bake {len(groom.guides.points)}"
+            )
+    by_time = dict(zip(chunk.frames, points, strict=True))
+    levels = interpolate_levels(interpolator, by_time)
+    root = "/" + guide_paths[0].strip("/").split("/")[0]
+    os.makedirs(os.path.dirname(chunk.layer), exist_ok=True)
+    write_groom(
+        chunk.layer,
+        groom,
+        points_by_time=by_time,
+        extra=lambda stage: write_hair(stage, root, levels, interpolator.recipe["output"]["curve_type"]),
+    )
+    return {
+        "chunk": chunk.index,
+        "frames": [chunk.frames[0], chunk.frames[-1]],
+        "layer": chunk.layer,
+        "seconds": round(time.perf_counter() - start, 4),
+        "pid": os.getpid(),
+    }
+
+
+# ------------------------------------------------------------------------------ scheduling
+
+
+def _client(scheduler: str | None, workers: int):
+    """A dask.distributed Client for an address, or a LocalCluster for "local"; None in-process."""
+    if scheduler is None:
+        return None, None
+    try:
+        from dask.distributed import Client, LocalCluster
+    except ImportError:
+        raise InputError("--scheduler needs Dask distributed: pip install 'hairtool[farm]'") from None
+    if scheduler == "local":
+        cluster = LocalCluster(
+            n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+        )
+        return Client(cluster), cluster
+    return Client(scheduler), None
+
+
+def _run_tasks(
+    tasks: list[tuple[str, Callable, tuple]],
+    scheduler: str | None,
+    workers: int,
+    on_done: Callable[[str, dict | None, BaseException | None], None],
+) -> int:
+    """Run (key, function, args) tasks, each retried once on failure; returns the worker count."""
+    client, cluster = _client(scheduler, workers)
+    if client is None:
+        for key, fn, args in tasks:
+            result, error = None, None
+            for _attempt in range(2):  # one retry, as on the cluster
+                try:
+                    result, error = fn(*args), None
+                    break
+                except Exception as exc:
+                    error = exc
+            on_done(key, result, error)
+        return 1
+    from dask.distributed import as_completed
+
+    try:
+        futures = {client.submit(fn, *args, key=key, retries=1, pure=False): key for key, fn, args in tasks}
+        for future in as_completed(futures):
+            key = futures[future]
+            if future.status == "error":
+                on_done(key, None, future.exception())
+            else:
+                on_done(key, future.result(), None)
+        return len(client.scheduler_info()["workers"])
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def interpolate_frames(
+    baked: str,
+    posed: str,
+    output: str,
+    frames: Sequence[float],
+    *,
+    chunk: int = 24,
+    scheduler: str | None = None,
+    workers: int = 2,
+    resume: bool = False,
+    fail_frames: Sequence[float] = (),
+    progress: Callable[[int, int], None] | None = None,
+) -> FarmReport:
+    """Interpolate ``frames`` of ``posed`` with the bake in ``baked``, chunk by chunk, into ``output``."""
+    from hairtool.usd.clips import stitch_layers
+
+    start = time.perf_counter()
+    report = FarmReport("interpolate", output)
+    chunks = plan_chunks(list(frames), chunk, output)
+    todo = []
+    for c in chunks:
+        if resume and os.path.exists(c.layer):
+            report.skipped.append(c.index)
+        else:
+            todo.append(c)
+    done = [0]
+
+    def on_done(key: str, result: dict | None, error: BaseException | None) -> None:
+        index = int(key.rsplit("-", 1)[1])
+        if error is None:
+            report.chunks.append(result)
+        else:
+            text = "".join(traceback.format_exception_only(type(error), error)).strip()
+            report.failed.append({"chunk": index, "error": text})
+        done[0] += 1
+        if progress:
+            progress(done[0], len(todo))
+
+    tasks = [
+        (
+            f"hairtool-chunk-{c.index}",
+            run_chunk,
+            (os.path.abspath(baked), os.path.abspath(posed), c, tuple(fail_frames)),
+        )
+        for c in todo
+    ]
+    report.workers = _run_tasks(tasks, scheduler, workers, on_done)
+    report.chunks.sort(key=lambda r: r["chunk"])
+    report.ok = not report.failed
+    if report.ok:
+        stitch_layers(output, [c.layer for c in chunks], frames[0], frames[-1])
+    report.seconds = time.perf_counter() - start
+    report.per_frame_seconds = report.seconds / max(len(frames), 1)
+    return report
+
+
+def _bake_task(groom: str, output: str, options: dict) -> dict:
+    from hairtool import api
+
+    try:
+        r = api.bake(groom, output, **options)
+    except HairtoolError as exc:  # reported, not retried: the input will not change
+        return {"groom": groom, "ok": False, "exit_code": exc.exit_code, "error": str(exc)}
+    return {
+        "groom": groom,
+        "ok": True,
+        "output": output,
+        "children": r.counts["children"],
+        "seconds": round(sum(v for k, v in r.timings.items() if "." not in k), 4),
+    }
+
+
+def bake_many(
+    grooms: Sequence[str],
+    out_dir: str,
+    *,
+    scheduler: str | None = None,
+    workers: int = 2,
+    options: dict | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> FarmReport:
+    """Bake every groom (one task each) into ``out_dir/<name>.usdc``; failures are reported, not fatal."""
+    start = time.perf_counter()
+    report = FarmReport("bake", out_dir)
+    os.makedirs(out_dir, exist_ok=True)
+    done = [0]
+
+    def on_done(key: str, result: dict | None, error: BaseException | None) -> None:
+        index = int(key.rsplit("-", 1)[1])
+        if error is not None:
+            result = {
+                "groom": grooms[index],
+                "ok": False,
+                "exit_code": 1,
+                "error": "".join(traceback.format_exception_only(type(error), error)).strip(),
+            }
+        (report.chunks if result["ok"] else report.failed).append(result)
+        done[0] += 1
+        if progress:
+            progress(done[0], len(grooms))
+
+    tasks = []
+    for i, groom in enumerate(grooms):
+        name = os.path.splitext(os.path.basename(groom))[0]
+        tasks.append(
+            (
+                f"hairtool-bake-{i}",
+                _bake_task,
+                (
+                    os.path.abspath(groom),
+                    os.path.join(os.path.abspath(out_dir), f"{name}.usdc"),
+                    dict(options or {}),
+                ),
+            )
+        )
+    report.workers = _run_tasks(tasks, scheduler, workers, on_done)
+    report.ok = not report.failed
+    report.seconds = time.perf_counter() - start
+    return report
