@@ -55,7 +55,7 @@ def test_parse_frames():
 
 
 def test_in_process_chunks_stitch_into_every_frame(scene, tmp_path):
-    folder, baked, posed, reference = scene
+    _, baked, posed, reference = scene
     out = tmp_path / "out.usda"
     report = farm.interpolate_frames(str(baked), str(posed), str(out), [1, 2, 3, 4, 5, 6], chunk=4)
     assert report.ok and [c["chunk"] for c in report.chunks] == [0, 1] and report.workers == 1
@@ -67,7 +67,7 @@ def test_in_process_chunks_stitch_into_every_frame(scene, tmp_path):
 
 def test_distributed_matches_in_process_bytes_and_resume(scene, tmp_path):
     pytest.importorskip("dask.distributed")
-    folder, baked, posed, _ = scene
+    _, baked, posed, _ = scene
     local = tmp_path / "local.usda"
     dist = tmp_path / "dist.usda"
     frames = [1, 2, 3, 4, 5, 6]
@@ -90,7 +90,7 @@ def test_distributed_matches_in_process_bytes_and_resume(scene, tmp_path):
 
 
 def test_failing_task_is_retried_then_reported_and_nothing_is_stitched(scene, tmp_path):
-    folder, baked, posed, _ = scene
+    _, baked, posed, _ = scene
     out = tmp_path / "out.usda"
     report = farm.interpolate_frames(str(baked), str(posed), str(out), [1, 2, 3, 4], chunk=2, fail_frames=[3])
     assert not report.ok and [f["chunk"] for f in report.failed] == [1]
@@ -100,7 +100,7 @@ def test_failing_task_is_retried_then_reported_and_nothing_is_stitched(scene, tm
 
 
 def test_cli_frames_and_many_grooms(cli, scene, tmp_path):
-    folder, baked, posed, _ = scene
+    _, baked, posed, _ = scene
     out = tmp_path / "cli.usda"
     r = cli("interpolate", baked, "--guides", posed, "--frames", "1-6", "--chunk", "3", "-o", out, "--json")
     assert r.exit_code == 0, r.stderr
