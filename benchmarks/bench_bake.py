@@ -48,10 +48,27 @@ def main() -> None:
         b = bake(groom, r)
         d, _ = cKDTree(b.root_position).query(b.root_position, k=2)
         nn = d[:, 1]
-        rows.append([placement, round(tt, 4), round(float(nn.std() / nn.mean()), 3),
-                     round(float(np.percentile(nn, 1) / nn.mean()), 3), int((nn < 0.1 * nn.mean()).sum())])
-    print(table(["placement", "bake s", "NN distance CV (lower = more even)", "1st pct NN / mean",
-                 "children closer than 0.1 x mean NN"], rows))
+        rows.append(
+            [
+                placement,
+                round(tt, 4),
+                round(float(nn.std() / nn.mean()), 3),
+                round(float(np.percentile(nn, 1) / nn.mean()), 3),
+                int((nn < 0.1 * nn.mean()).sum()),
+            ]
+        )
+    print(
+        table(
+            [
+                "placement",
+                "bake s",
+                "NN distance CV (lower = more even)",
+                "1st pct NN / mean",
+                "children closer than 0.1 x mean NN",
+            ],
+            rows,
+        )
+    )
 
 
 if __name__ == "__main__":
