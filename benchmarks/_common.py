@@ -39,7 +39,9 @@ def median_time(fn, repeat: int = 5, warmup: int = 1) -> float:
 
 
 def sample_module():
-    spec = importlib.util.spec_from_file_location("make_sample_groom", REPO / "sample_assets" / "make_sample_groom.py")
+    spec = importlib.util.spec_from_file_location(
+        "make_sample_groom", REPO / "sample_assets" / "make_sample_groom.py"
+    )
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module

@@ -357,5 +357,55 @@ def interpolate(baked, output, posed, frames, chunk, resume, scheduler, workers,
     return report, EXIT_OK
 
 
+@main.command()
+@click.argument("groom", required=False, type=click.Path(dir_okay=False))
+@click.option(
+    "--out",
+    "out_dir",
+    default="bench_report",
+    show_default=True,
+    type=click.Path(file_okay=False),
+    help="Folder for bench.md, bench.csv and the plots.",
+)
+@click.option(
+    "--children", type=int, default=20000, show_default=True, help="Children per bake in the sweeps."
+)
+@click.option("--quick", is_flag=True, help="A small, fast sweep (2000 children, no repeats).")
+@_common
+def bench(groom, out_dir, children, quick, stages, as_json, quiet):
+    """What accuracy costs in time: sweep every quality knob on GROOM.usd (the bundled sample by
+    default) and write a Markdown table, a CSV and error-against-time plots with the defaults marked."""
+    import os
+
+    from hairtool import api
+    from hairtool.bench import run_bench
+
+    groom = groom or os.path.join(
+        os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "sample_assets", "sample_groom.usda"
+    )
+    os.makedirs(out_dir, exist_ok=True)
+    baked = os.path.join(out_dir, "bench_baked.usdc")
+    with stages.stage("bake", "baking the preview scene"):
+        api.bake(groom, baked, overrides={"children.count": min(children, 20000)})
+    with stages.stage("sweeps", "sweeping the quality knobs"):
+        rows, written = run_bench(groom, out_dir, children=children, quick=quick, baked_path=baked)
+    if not (quiet or as_json):
+        _out.print(open(written[0]).read(), markup=False)
+        _out.print(f"wrote {', '.join(written)}")
+
+    class _Report:
+        def to_json(self):
+            return {
+                "command": "bench",
+                "ok": True,
+                "input": groom,
+                "written": written,
+                "rows": [r.__dict__ for r in rows],
+                "timings": dict(stages.timings),
+            }
+
+    return _Report(), EXIT_OK
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()

@@ -6,7 +6,7 @@ import numba as nb
 import numpy as np
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _closest_on_triangle(px, py, pz, a, b, c):
     """Closest point to p on triangle abc as barycentric (u, v, w) (Ericson, RTCD 5.1.5).
 

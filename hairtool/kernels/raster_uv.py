@@ -25,13 +25,13 @@ import numba as nb
 SUBPIXEL = 256
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _edge(ax, ay, bx, by, px, py):
     """Edge function of a->b at p (int64): > 0 on the inside of a positively oriented triangle."""
     return (bx - ax) * (py - ay) - (by - ay) * (px - ax)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _owns(ax, ay, bx, by):
     """Whether edge a->b is a top or left edge (owns the texel centres lying on it)."""
     dx = bx - ax
