@@ -358,6 +358,81 @@ def interpolate(baked, output, posed, frames, chunk, resume, scheduler, workers,
 
 
 @main.command()
+@click.argument("scene", type=click.Path(dir_okay=False))
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="IMAGE.png or IMAGE.exr")
+@click.option(
+    "--camera", metavar="PRIM", help="Camera prim (default: the render settings' or only camera, else auto)."
+)
+@click.option(
+    "--hair", metavar="PRIM", help="Curves prim to render (default: the final hair, else every BasisCurves)."
+)
+@click.option(
+    "--resolution", metavar="WxH", help="Image size (default: UsdRender.Settings, else the settings)."
+)
+@click.option("--samples", type=int, help="Supersamples per pixel side (n x n); 1 turns SSAA off.")
+@click.option(
+    "--set",
+    "settings",
+    multiple=True,
+    metavar="KEY=VALUE",
+    help="Any preview setting (e.g. --set shadow_taps=36, --set hair_opacity=0.6), value in TOML syntax.",
+)
+@_common
+def preview(scene, output, camera, hair, resolution, samples, settings, stages, as_json, quiet):
+    """Render SCENE.usd (a bake output, or any stage with curves) with the numba rasterizer:
+    camera-facing ribbons, Kajiya-Kay with two shifted highlights, tangent jitter, shadow maps with
+    PCF (absorption-weighted for translucent hair), SSAA and depth-ordered blending.
+
+    Only the passes the scene calls for run; --json lists them with their times.
+    """
+    import dataclasses
+    import tomllib
+
+    from hairtool.errors import UsageError
+    from hairtool.preview.render import preview as run_preview
+    from hairtool.preview.scene import PreviewSettings
+
+    size = None
+    if resolution:
+        try:
+            w, h = (int(v) for v in resolution.lower().split("x"))
+            size = (w, h)
+        except ValueError:
+            raise UsageError(f"--resolution {resolution!r}: expected WIDTHxHEIGHT, e.g. 1920x1080") from None
+    values = {}
+    fields = {f.name for f in dataclasses.fields(PreviewSettings)}
+    for text in settings:
+        key, _, raw = text.partition("=")
+        key = key.strip()
+        if key not in fields:
+            raise UsageError(
+                f"--set {text!r}: unknown preview setting {key!r}; known: {', '.join(sorted(fields))}"
+            )
+        try:
+            value = tomllib.loads(f"v = {raw}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = raw
+        values[key] = tuple(value) if isinstance(value, list) else value
+    if samples is not None:
+        values["samples"] = samples
+    report = run_preview(
+        scene, output, camera=camera, hair=hair, resolution=size, settings=PreviewSettings(**values)
+    )
+    if not (quiet or as_json):
+        passes = report.get("passes", [])
+        text = ", ".join(
+            f"{p['name']} {p['seconds']:.2f} s" if isinstance(p, dict) else str(p) for p in passes
+        )
+        _out.print(f"wrote {output}: {text}", markup=False)
+
+    class _Report:
+        def to_json(self):
+            return {"command": "preview", "ok": True, **report}
+
+    return _Report(), EXIT_OK
+
+
+@main.command()
 @click.argument("groom", required=False, type=click.Path(dir_okay=False))
 @click.option(
     "--out",
