@@ -482,5 +482,58 @@ def bench(groom, out_dir, children, quick, stages, as_json, quiet):
     return _Report(), EXIT_OK
 
 
+@main.command()
+@click.argument("file", type=click.Path(dir_okay=False))
+@click.option(
+    "--show",
+    default="guides,hair,scalp,density",
+    show_default=True,
+    help="Layers: guides, hair, scalp, density, weights, frames, clumps (comma-separated).",
+)
+@click.option(
+    "--color-by", type=click.Choice(["guide", "clump", "weight", "lod"]), default="guide", show_default=True
+)
+@click.option(
+    "--screenshot", type=click.Path(dir_okay=False), help="Render off screen to this PNG instead of a window."
+)
+@click.option("--highlight-child", type=int, help="Highlight a child with its 3 guides and its clump.")
+@click.option("--lod", type=int, default=0, show_default=True, help="LOD level of the hair to show.")
+@click.option("--window-size", metavar="WxH", default="1024x768", show_default=True)
+@_prims_options
+@_common
+def inspect(
+    file, show, color_by, screenshot, highlight_child, lod, window_size, guides, scalp, stages, as_json, quiet
+):
+    """Look at guides, bake data and final hair in 3D (pyvista, the 'viz' extra): an interactive
+    window (right-click a strand to highlight its guides and clump), or with --screenshot an
+    off-screen render."""
+    from hairtool.errors import UsageError
+    from hairtool.inspect import run_inspect
+
+    try:
+        size = tuple(int(v) for v in window_size.lower().split("x"))
+    except ValueError:
+        raise UsageError(f"--window-size {window_size!r}: expected WIDTHxHEIGHT") from None
+    report = run_inspect(
+        file,
+        show,
+        color_by,
+        screenshot,
+        size,
+        guides=guides,
+        scalp=scalp,
+        highlight_child=highlight_child,
+        lod=lod,
+    )
+    if not (quiet or as_json) and screenshot:
+        _out.print(f"wrote {screenshot}: layers {', '.join(report.get('layers', []))}", markup=False)
+
+    class _Report:
+        def to_json(self):
+            return {"ok": True, **report}
+
+    return _Report(), EXIT_OK
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()
