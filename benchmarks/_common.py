@@ -4,38 +4,20 @@ from __future__ import annotations
 
 import importlib.util
 import os
-import platform
-import statistics
 import subprocess
 import sys
 import time
 from pathlib import Path
 
+from hairtool.bench import _median, machine  # noqa: F401  (machine is re-exported to the scripts)
+
 REPO = Path(__file__).resolve().parent.parent
 ASSETS = Path(os.environ.get("HAIRTOOL_ASSETS", REPO.parent / "shared" / "assets"))
 
 
-def machine() -> str:
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{os.cpu_count()} cores, {cpu}, Python {platform.python_version()}"
-
-
-def median_time(fn, repeat: int = 5, warmup: int = 1) -> float:
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
+def median_time(fn, repeat: int = 5) -> float:
+    """Median wall time of ``fn`` over ``repeat`` runs after one warm-up."""
+    return _median(fn, repeat)
 
 
 def sample_module():
