@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+from itertools import pairwise
 
 from conftest import SAMPLE
 
@@ -24,13 +25,13 @@ def test_bench_quick_sweep_writes_table_csv_and_plots(tmp_path):
         assert sum(r.default for r in rows if r.knob == knob) == 1, knob
     by = {k: [r for r in rows if r.knob == k] for k in knobs}
     spans = [r.error for r in by["samples per span"]]
-    assert all(a > b for a, b in zip(spans, spans[1:])), spans  # converges toward the exact curve
+    assert all(a > b for a, b in pairwise(spans)), spans  # converges toward the exact curve
     points = [r.error for r in by["points per child"]]
     assert points[0] > points[2] > points[-1]
     placement = {r.setting: r.error for r in by["root placement"]}
     assert placement["stratified"] < placement["random"]
     lod = [r.error for r in by["LOD level"]]
-    assert lod[0] == 0 and all(a < b for a, b in zip(lod, lod[1:]))
+    assert lod[0] == 0 and all(a < b for a, b in pairwise(lod))
     assert (tmp_path / "bench.md").read_text().count("**default**") == len(knobs)
     with open(tmp_path / "bench.csv") as f:
         assert len(list(csv.DictReader(f))) == len(rows)
