@@ -137,7 +137,7 @@ def bake_knobs(groom: Groom, children: int, repeat: int) -> list[Row]:
                 float((diff > 1e-4).mean()),
                 "fraction of children differing",
                 f"max weight difference {diff.max():.3f}",
-                default=k == 12,
+                default=k == load_recipe(None).weights.neighbours,
             )
         )
     return rows

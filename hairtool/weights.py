@@ -57,10 +57,11 @@ from hairtool.tolerances import DUPLICATE_REL
 #: zero-area triangle.
 COINCIDENT_ROOT_REL = DUPLICATE_REL
 
-#: Candidate mesh triangles are the faces of the roots' 3D Delaunay tetrahedralization (every
-#: triangle with an empty diametral ball is one, for roots in general position) plus the triangles
-#: joining each root to pairs of its this-many nearest roots (both diagonals of every small
-#: cocircular quad, which the tie rule decides between; Qhull decides ties its own way).
+#: Candidate mesh triangles are the faces of the roots' 3D Delaunay tetrahedralization (for roots
+#: on a plane or a sphere in general position, every empty-circle triangle is one) plus the
+#: triangles joining each root to pairs of its this-many nearest roots: both diagonals of every
+#: small cocircular quad, which the tie rule decides between (Qhull decides ties its own way), and
+#: the local triangles of roots off any sphere, whose empty-circle triangles need not be 3D faces.
 TRIANGLE_NEIGHBOURS = 8
 
 #: A triangle whose twice-area over squared longest edge (~ its smallest height over its longest

@@ -47,7 +47,7 @@ SPEC_DEFAULTS = {
         "map_resolution": 512,
     },
     "children": {"count": 10000, "placement": "stratified", "seed": 1},
-    "weights": {"neighbours": 12, "per_group": True},
+    "weights": {"neighbours": 16, "per_group": True},
     "interpolation": {"combination": 0.5, "combination_image": "", "combination_primvar": ""},
     "clumps": {"count": 0, "radius_profile": [[0.0, 1.0], [1.0, 0.25]]},
     "deviations": {

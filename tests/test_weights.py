@@ -547,19 +547,17 @@ def test_outside_hull_clamped_and_continuous():
 
 
 def test_never_through_the_head():
-    """Guides over a whole sphere but a hole at the bottom: children in the hole, looking down their
-    normals, would see the top of the sphere's mesh through the head; they clamp to the hole's rim."""
+    """40 guides over a sphere but a hole at the bottom: children in the hole, looking along their
+    normals, see the mesh at the top through the head (with 40 neighbours every triangle is a
+    candidate); they clamp to the hole's rim (the lowest ring of guides reaches z = -0.27)."""
     rng = np.random.default_rng(13)
     roots, _ = even_points(40, rng, cap_points, max_angle=np.radians(150))
     pts, nrm = cap_points(400, rng, max_angle=np.pi)
     pts, nrm = pts[pts[:, 2] < -0.9], nrm[pts[:, 2] < -0.9]  # within the hole
-    for k in (1, 12, 32):
-        idx, w = multistrand_weights(
-            pts, nrm, np.zeros(len(pts), np.int32), roots, np.zeros(200, np.int32), k
-        )
-        used = idx[w > 0]
-        assert np.all(roots[used, 2] < -0.6), k  # the rim is at z = cos(150 degrees) = -0.87
-        check_invariants(idx, w, pts, roots, np.zeros(len(pts), int), np.zeros(200, int), normals=nrm)
+    for k in (1, 12, 40):
+        idx, w = multistrand_weights(pts, nrm, np.zeros(len(pts), np.int32), roots, np.zeros(40, np.int32), k)
+        assert np.all(roots[idx[w > 0], 2] < 0), k
+        check_invariants(idx, w, pts, roots, np.zeros(len(pts), int), np.zeros(40, int), normals=nrm)
 
 
 # --------------------------------------------------------------------------------------------------
