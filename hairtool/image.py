@@ -143,6 +143,7 @@ def write_image(
     Rows go top to bottom (row 0 is the top of the image).
     """
     path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)  # as the USD writer does
     ext = path.suffix.lower()
     if ext not in WRITE_FORMATS:
         raise UsageError(
