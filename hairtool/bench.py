@@ -5,7 +5,7 @@ against a converged reference (the tool at its most accurate setting) in units a
 fractions of hair length, degrees, fractions of strands. Writes ``bench.md`` (Markdown table),
 ``bench.csv`` and one plot per knob (error against time, the default marked) into a folder.
 Preview knobs (shadow map size, PCF taps, supersampling, transparency layers, tangent jitter)
-are added by :mod:`hairtool.preview` when it is installed (see :func:`preview_knobs`).
+render a baked scene with :mod:`hairtool.preview` (see :func:`preview_knobs`).
 """
 
 from __future__ import annotations
@@ -251,13 +251,64 @@ def interpolation_knobs(groom: Groom, children: int, repeat: int) -> list[Row]:
     return rows
 
 
-def preview_knobs(baked_path: str, repeat: int) -> list[Row]:
-    """Preview knobs, when the preview renderer offers its own sweep (``hairtool.preview.bench_knobs``)."""
+def preview_knobs(baked_path: str, repeat: int, resolution: tuple[int, int] = (320, 240)) -> list[Row]:
+    """Shadow map size, PCF taps, supersampling, transparency layers and tangent jitter.
+
+    Error: RMSE of the linear RGB image against the most accurate setting of the knob (and the
+    fraction of pixels that change by more than 1/255), PSNR in the notes.
+    """
+    import tempfile
+
     try:
-        from hairtool.preview import bench_knobs
+        from hairtool.preview.render import preview
+        from hairtool.preview.scene import PreviewSettings
     except ImportError:
         return []
-    return [Row(**r) for r in bench_knobs(baked_path, repeat)]
+    from hairtool.image import read_image
+
+    knobs = [
+        ("shadow map resolution", "shadow_resolution", [256, 512, 1024, 2048], 4096, {}),
+        ("PCF taps", "shadow_taps", [1, 4, 9, 16, 25], 36, {}),
+        ("supersampling (n x n)", "samples", [1, 2, 3, 4], 6, {}),
+        ("transparency layers (k-buffer)", "kbuffer_size", [1, 2, 4, 8], 16, {"hair_opacity": 0.5}),
+        ("tangent jitter (degrees per pixel)", "jitter_pixel", [0.0, 1.0, 3.0], None, {}),
+    ]
+    defaults = PreviewSettings()
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+
+        def render(**values):
+            path = os.path.join(tmp, "r.exr")
+            preview(baked_path, path, resolution=resolution, settings=PreviewSettings(**values))
+            return read_image(path)[..., :3].astype(np.float64)
+
+        for knob, field, settings, reference, extra in knobs:
+            ref = render(**extra, **({field: reference} if reference is not None else {}))
+            base = render(**extra, **{field: getattr(defaults, field)}) if reference is None else ref
+            for value in settings:
+                values = {**extra, field: value}
+                t = _median(lambda values=values: render(**values), repeat)
+                img = render(**extra, **{field: value})
+                against = base if reference is None else ref
+                diff = img - against
+                rmse = float(np.sqrt(np.mean(diff**2)))
+                changed = float((np.abs(diff).max(axis=2) > 1 / 255).mean())
+                psnr = 10 * np.log10(1.0 / max(rmse**2, 1e-20))
+                note = f"PSNR {psnr:.1f} dB; {changed:.1%} of pixels changed"
+                if reference is None:
+                    note = f"{changed:.1%} of pixels differ from the default ({getattr(defaults, field)})"
+                rows.append(
+                    Row(
+                        knob,
+                        str(value),
+                        t,
+                        rmse,
+                        "image RMSE",
+                        note,
+                        default=value == getattr(defaults, field),
+                    )
+                )
+    return rows
 
 
 def write_outputs(rows: list[Row], out_dir: str, title: str) -> list[str]:
