@@ -10,8 +10,10 @@ tables (copied into docs/geometry.md with the machine they ran on):
    evaluated at 256 samples per span (its agreement with scipy is a test); the coarse polyline's
    segment j of span s is compared with the dense samples of t in [j/k, (j+1)/k].
 2. Rotation-minimizing frames against a naive fixed-up-vector frame N = normalize(up - (up.T) T):
-   extra time over points+tangents, and flips (N_i . N_i+1 < 0 where T_i . T_i+1 > 0) or undefined
-   normals (T parallel to up) on the hard cases and the real grooms.
+   time (inside ``tessellate``, as its extra over ``evaluate``; and on the samples alone, through
+   ``rotation_minimizing_frames``, against the naive frame's kernel), and flips (N_i . N_i+1 < 0
+   where T_i . T_i+1 > 0, between defined normals) and undefined normals (T parallel to up) on the
+   hard cases and the real grooms.
 3. Throughput: 100k curves x 16 control points, k = 4, with tangents and frames: warm (fresh output
    arrays, and reusing them with ``out=``), and the first call in a fresh process (JIT compile with
    an empty numba cache, and with the cache filled).
@@ -239,8 +241,9 @@ def flips(tess: geo.Tessellation, normals: np.ndarray) -> tuple[int, int]:
 
 def frames_table(grooms: dict[str, Curves], repeat: int) -> str:
     rows = [
-        "| curves | samples | RMF extra time | naive time | RMF flips | naive flips | naive undefined |",
-        "|---|---|---|---|---|---|---|",
+        "| curves | samples | RMF in tessellate (over evaluate) | RMF on the samples | naive | RMF flips "
+        "| naive flips | naive undefined |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     up = np.array([0, 1, 0], np.float32)
     for name, curves in grooms.items():
@@ -252,11 +255,12 @@ def frames_table(grooms: dict[str, Curves], repeat: int) -> str:
             naive_frames(tess.tangents, up, naive)
             tangents = tess.tangents
             t_naive = _time(lambda t=tangents: naive_frames(t, up, np.empty_like(t)), repeat)
+        t_rmf = _time(lambda t=tess: geo.rotation_minimizing_frames(t.points, t.tangents, t.counts), repeat)
         rmf_flips, _ = flips(tess, tess.normals)
         naive_flips, undefined = flips(tess, naive)
         rows.append(
-            f"| {name} | {tess.num_samples} | {(full - base) * 1e3:.2f} ms | {t_naive * 1e3:.2f} ms | "
-            f"{rmf_flips} | {naive_flips} | {undefined} |"
+            f"| {name} | {tess.num_samples} | {(full - base) * 1e3:.2f} ms | {t_rmf * 1e3:.2f} ms | "
+            f"{t_naive * 1e3:.2f} ms | {rmf_flips} | {naive_flips} | {undefined} |"
         )
     return "\n".join(rows)
 

@@ -12,12 +12,14 @@ The other USD bases go through the same weighted-sum path.  See ``docs/geometry.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
-from numba import get_num_threads
+from numba import get_num_threads, set_num_threads
 
 from hairtool.curves import Basis, Curves, offsets_from_counts
 from hairtool.kernels import frames as _frames
@@ -60,6 +62,10 @@ DEFAULT_FALLBACK_TANGENT = (0.0, 1.0, 0.0)
 
 #: Curves are handed to the parallel kernel in blocks of about this many output samples.
 _BLOCK_SAMPLES = 8192
+
+#: Work below this many samples (about half a millisecond on one core) runs on one thread: waking
+#: the others costs more, and on a busy machine waiting for a descheduled one costs milliseconds.
+_SERIAL_BELOW = 32768
 
 _LINEAR_AS = ("bspline", "linear")
 
@@ -280,6 +286,20 @@ def _check_linear_as(linear_as: str) -> bool:
     return linear_as == "bspline"
 
 
+@contextlib.contextmanager
+def _threads_for(work: int) -> Iterator[None]:
+    """Run the enclosed kernel call on one thread when ``work`` (samples) is small."""
+    if work >= _SERIAL_BELOW or get_num_threads() == 1:
+        yield
+        return
+    previous = get_num_threads()
+    set_num_threads(1)
+    try:
+        yield
+    finally:
+        set_num_threads(previous)
+
+
 def _blocks(out_offsets: np.ndarray, per_block: int = _BLOCK_SAMPLES) -> np.ndarray:
     """(B+1,) curve index bounds of parallel blocks holding about ``per_block`` output samples each."""
     num_curves = len(out_offsets) - 1
@@ -302,7 +322,8 @@ def sample_counts(
     k = _check_k(samples_per_span)
     _, counts, _, basis = _check_curves(curves, np.dtype(np.float32))
     out = np.empty(len(counts), dtype=np.int64)
-    _tess.sample_counts_kernel(counts, basis, bool(pin_ends), _check_linear_as(linear_as), k, out)
+    with _threads_for(len(counts) * 8):
+        _tess.sample_counts_kernel(counts, basis, bool(pin_ends), _check_linear_as(linear_as), k, out)
     return out.astype(np.int32)
 
 
@@ -366,7 +387,8 @@ def tessellate(
     normals_in = _per_curve_vectors(root_normals, num_curves, dt, "root_normals", None, unit=False)
     # output layout
     out_counts = np.empty(num_curves, dtype=np.int64)
-    _tess.sample_counts_kernel(counts, basis, bool(pin_ends), lin_bspline, k, out_counts)
+    with _threads_for(len(counts) * 8):
+        _tess.sample_counts_kernel(counts, basis, bool(pin_ends), lin_bspline, k, out_counts)
     out_offsets = offsets_from_counts(out_counts)
     total = int(out_offsets[-1])
     weights, dweights = basis_tables(k, dt)
@@ -381,27 +403,28 @@ def tessellate(
         out_normals = np.empty((total if frames else 0, 3), dtype=dt)
         out_binormals = np.empty((total if frames else 0, 3), dtype=dt)
     if num_curves:
-        _tess.tessellate_kernel(
-            points,
-            offsets,
-            basis,
-            out_offsets,
-            _blocks(out_offsets),
-            weights,
-            dweights,
-            k,
-            bool(pin_ends),
-            lin_bspline,
-            fallback,
-            reference,
-            normals_in,
-            _consts(dt),
-            bool(frames),
-            out_points,
-            out_tangents,
-            out_normals,
-            out_binormals,
-        )
+        with _threads_for(total):
+            _tess.tessellate_kernel(
+                points,
+                offsets,
+                basis,
+                out_offsets,
+                _blocks(out_offsets),
+                weights,
+                dweights,
+                k,
+                bool(pin_ends),
+                lin_bspline,
+                fallback,
+                reference,
+                normals_in,
+                _consts(dt),
+                bool(frames),
+                out_points,
+                out_tangents,
+                out_normals,
+                out_binormals,
+            )
     if out is not None:
         return out
     return Tessellation(
@@ -473,7 +496,8 @@ def polyline_tangents(
     )
     out = np.empty_like(pts)
     if len(cnt):
-        _frames.polyline_tangents_kernel(pts, offsets, fallback, _consts(dt), out)
+        with _threads_for(len(pts)):
+            _frames.polyline_tangents_kernel(pts, offsets, fallback, _consts(dt), out)
     return out
 
 
@@ -507,7 +531,8 @@ def rotation_minimizing_frames(
     out_n = np.empty_like(pts)
     out_b = np.empty_like(pts)
     if len(cnt):
-        _frames.frames_kernel(pts, tan, offsets, reference, normals_in, _consts(dt), out_n, out_b)
+        with _threads_for(len(pts)):
+            _frames.frames_kernel(pts, tan, offsets, reference, normals_in, _consts(dt), out_n, out_b)
     return out_n, out_b
 
 
@@ -521,7 +546,8 @@ def polyline_lengths(points: np.ndarray, counts: np.ndarray) -> np.ndarray:
     cnt, offsets = _counts_offsets(counts, len(pts))
     out = np.empty(len(cnt), dtype=np.float64)
     if len(cnt):
-        _resample.lengths_kernel(pts, offsets, out)
+        with _threads_for(len(pts)):
+            _resample.lengths_kernel(pts, offsets, out)
     return out
 
 
@@ -545,7 +571,8 @@ def resample(points: np.ndarray, counts: np.ndarray, num_samples: int, *, dtype=
         raise ValueError(f"num_samples must be a positive integer, got {num_samples!r}")
     out = np.empty((len(cnt), s, 3), dtype=dt)
     if len(cnt):
-        _resample.resample_kernel(pts, offsets, out)
+        with _threads_for(len(pts) + out.size // 3):
+            _resample.resample_kernel(pts, offsets, out)
     return out
 
 
@@ -574,7 +601,8 @@ def decimate(
     keep = np.empty(len(pts), dtype=np.bool_)
     if len(cnt):
         cos_max = math.cos(math.radians(max_angle_deg))
-        _resample.decimate_kernel(pts, offsets, float(max_distance), cos_max, DECIMATE_SLACK**2, keep)
+        with _threads_for(len(pts) * 4):
+            _resample.decimate_kernel(pts, offsets, float(max_distance), cos_max, DECIMATE_SLACK**2, keep)
     kept_before = np.concatenate([[0], np.cumsum(keep, dtype=np.int64)])
     kept = kept_before[offsets[1:]] - kept_before[offsets[:-1]]
     return Decimation(keep=keep, counts=kept.astype(np.int32), points=pts[keep])

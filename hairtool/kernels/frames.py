@@ -113,6 +113,72 @@ def _unit_normal(ux, uy, uz, nx, ny, nz, one, seed_tol):
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def carry_normal(tx, ty, tz, ux, uy, uz, vx, vy, vz, nx, ny, nz, pos_tol2, consts):
+    """The normal N (normal to unit T) carried over one step with chord v to unit tangent U.
+
+    Double reflection where it is safe, else the minimal rotation (see the module doc).  The map is
+    N' = N - a (v.N) - w (z.N): the two mirrors as a rank-2 update whose vectors depend only on v, T
+    and U, so the serial chain from one normal to the next is two dot products and two multiply-adds.
+    With c1 = v.v, vt = v.T, vu = v.U, ct = T.U the mirrored tangent gives
+    |U - H1 T|^2 c1 = 2 c1 (1 - ct) + 4 vt vu and v.(U - H1 T) = vt + vu, so one division serves the
+    guard and both mirrors.
+    """
+    one = consts[ONE]
+    two = one + one
+    four = two + two
+    half = one / two
+    quarter = half * half
+    unit_tol2 = consts[UNIT_TOL2]
+    cos_max_turn = consts[COS_MAX_TURN]
+    seed_tol = consts[SEED_TOL]
+    c1 = vx * vx + vy * vy + vz * vz
+    ct = tx * ux + ty * uy + tz * uz
+    vt = vx * tx + vy * ty + vz * tz
+    vu = vx * ux + vy * uy + vz * uz
+    dd = two * c1 * (one - ct) + four * vt * vu
+    vw = vt + vu
+    lim = half * (one + ct)
+    if c1 > pos_tol2 and ct >= cos_max_turn and vw * vw >= quarter * c1 and vw * vw >= dd * lim * lim:
+        # double reflection where the chord lies along T + U (then |U - H1 T|^2 >= 1/4: well
+        # conditioned) and its twist about T is within the turning angle (see module doc)
+        r = one / (c1 * dd)
+        k1 = two * dd * r
+        k2 = two * c1 * c1 * r
+        g = four * vu * c1 * r
+        f = k1 * vt
+        ax = k1 * vx
+        ay = k1 * vy
+        az = k1 * vz
+        wx = ux - tx + f * vx
+        wy = uy - ty + f * vy
+        wz = uz - tz + f * vz
+        zx = k2 * (ux - tx) - g * vx
+        zy = k2 * (uy - ty) - g * vy
+        zz = k2 * (uz - tz) - g * vz
+        # carry the normal (the serial chain)
+        dv = vx * nx + vy * ny + vz * nz
+        dz = zx * nx + zy * ny + zz * nz
+        nx = nx - ax * dv - wx * dz
+        ny = ny - ay * dv - wy * dz
+        nz = nz - az * dv - wz * dz
+    else:
+        # minimal rotation T -> U: one mirror normal to T + U (N is normal to T); N kept if U = -T.
+        # Rare (no chord, sharp turn, reversal), so the result is re-orthonormalized at once: near a
+        # reversal T + U is tiny and the mirror maps T onto -U only to rounding / |T + U|.
+        wx = tx + ux
+        wy = ty + uy
+        wz = tz + uz
+        c2 = wx * wx + wy * wy + wz * wz
+        if c2 > unit_tol2:
+            g = two / c2 * (wx * nx + wy * ny + wz * nz)
+            nx = nx - g * wx
+            ny = ny - g * wy
+            nz = nz - g * wz
+        nx, ny, nz = _unit_normal(ux, uy, uz, nx, ny, nz, one, seed_tol)
+    return nx, ny, nz
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def transport_curve(
     pts, tan, start, stop, rx, ry, rz, sx, sy, sz, consts, pos_tol, shift, ox, oy, oz, out_n, out_b
 ):
@@ -123,23 +189,13 @@ def transport_curve(
     With ``shift``, (ox, oy, oz) is added to each point once its last chord has been taken (the
     tessellation computes points relative to the root and moves them back to world space here).
 
-    Each step applies N' = N - a (v.N) - w (z.N): the two mirrors as a rank-2 update whose vectors
-    depend only on the chord v and the tangents T, U, so the serial chain from one normal to the next
-    is two dot products and two multiply-adds.  With c1 = v.v, vt = v.T, vu = v.U, ct = T.U the
-    mirrored tangent gives |U - H1 T|^2 c1 = 2 c1 (1 - ct) + 4 vt vu and v.(U - H1 T) = vt + vu, so
-    one division serves the guard and both mirrors.  Mirrors are orthogonal, so the carried normal
+    Each step is :func:`carry_normal`.  Mirrors are orthogonal, so the carried normal
     stays unit and normal to U up to rounding; it is re-orthonormalized (and written so) every
     ``RENORM_EVERY`` steps and after every minimal-rotation step, which keeps the drift of the
     others below ~1e-6 in float32.
     """
     one = consts[ONE]
-    two = one + one
-    four = two + two
-    half = one / two
-    quarter = half * half
     seed_tol = consts[SEED_TOL]
-    unit_tol2 = consts[UNIT_TOL2]
-    cos_max_turn = consts[COS_MAX_TURN]
     pos_tol2 = max(pos_tol * pos_tol, consts[TINY2])
     if stop <= start:
         return
@@ -178,50 +234,8 @@ def transport_curve(
             x0 = x1
             y0 = y1
             z0 = z1
-            c1 = vx * vx + vy * vy + vz * vz
-            ct = tx * ux + ty * uy + tz * uz
-            vt = vx * tx + vy * ty + vz * tz
-            vu = vx * ux + vy * uy + vz * uz
-            dd = two * c1 * (one - ct) + four * vt * vu
-            vw = vt + vu
-            lim = half * (one + ct)
-            if c1 > pos_tol2 and ct >= cos_max_turn and vw * vw >= quarter * c1 and vw * vw >= dd * lim * lim:
-                # double reflection where the chord lies along T + U (then |U - H1 T|^2 >= 1/4: well
-                # conditioned) and its twist about T is within the turning angle (see module doc)
-                r = one / (c1 * dd)
-                k1 = two * dd * r
-                k2 = two * c1 * c1 * r
-                g = four * vu * c1 * r
-                f = k1 * vt
-                ax = k1 * vx
-                ay = k1 * vy
-                az = k1 * vz
-                wx = ux - tx + f * vx
-                wy = uy - ty + f * vy
-                wz = uz - tz + f * vz
-                zx = k2 * (ux - tx) - g * vx
-                zy = k2 * (uy - ty) - g * vy
-                zz = k2 * (uz - tz) - g * vz
-                # carry the normal (the serial chain)
-                dv = vx * nx + vy * ny + vz * nz
-                dz = zx * nx + zy * ny + zz * nz
-                nx = nx - ax * dv - wx * dz
-                ny = ny - ay * dv - wy * dz
-                nz = nz - az * dv - wz * dz
-            else:
-                # minimal rotation T -> U: one mirror normal to T + U (N is normal to T); N kept if U = -T.
-                # Rare (no chord, sharp turn, reversal), so the result is re-orthonormalized at once: near a
-                # reversal T + U is tiny and the mirror maps T onto -U only to rounding / |T + U|.
-                wx = tx + ux
-                wy = ty + uy
-                wz = tz + uz
-                c2 = wx * wx + wy * wy + wz * wz
-                if c2 > unit_tol2:
-                    g = two / c2 * (wx * nx + wy * ny + wz * nz)
-                    nx = nx - g * wx
-                    ny = ny - g * wy
-                    nz = nz - g * wz
-                nx, ny, nz = _unit_normal(ux, uy, uz, nx, ny, nz, one, seed_tol)
+            # carry the normal over this step
+            nx, ny, nz = carry_normal(tx, ty, tz, ux, uy, uz, vx, vy, vz, nx, ny, nz, pos_tol2, consts)
             out_n[i, 0] = nx
             out_n[i, 1] = ny
             out_n[i, 2] = nz

@@ -1,0 +1,901 @@
+"""Tile rasterizer of hair ribbons and opaque triangles (numba), with its projection and binning.
+
+Conventions (shared with :mod:`hairtool.kernels.shadow` and :mod:`hairtool.preview.render`):
+
+- Everything here works in **sample units**: with n x n supersampling the image is W*n x H*n
+  samples, sample (row, col) centred at (col + 0.5, row + 0.5); a pixel is the box of n x n samples.
+- ``screen`` (S, 4) float32 per hair vertex: sample x, sample y, view depth, width in samples
+  (``widths * width_scale / w_clip``).
+- ``view`` (VIEW_FIELDS,) float64: width and height in samples, near, far, 1 for perspective,
+  ``width_scale`` = |clip_from_camera[0, 0]| * W_samples / 2 (samples per scene unit at w_clip 1).
+- ``clip`` (4, 4) float64 clip_from_world; ``depth_row`` (4,) the row of camera_from_world whose
+  negation is the view depth (``depth = -(camera_from_world @ p).z``).
+
+A segment is a **camera-facing ribbon** between its two vertices, as wide as its interpolated
+width. Its coverage of a sample is analytic: with ``w`` the width in samples, the ribbon is
+widened to ``w_eff = max(w, 1)`` and faded by ``min(w, 1)`` (a sub-sample strand keeps its
+coverage as alpha), and the sample is a unit box across the ribbon, so the coverage is
+``clamp(w_eff / 2 + 0.5 - d, 0, 1)`` at perpendicular distance d: its integral across the strand is
+exactly w. Along the strand, a sample belongs to the segment its projection parameter t falls in,
+``0 <= t < 1`` (``<= 1`` on a strand's last segment), so consecutive segments never count a sample
+twice. Segments shorter than ``DEGENERATE_SAMPLES`` on screen (hair seen end-on) draw nothing.
+
+Segments crossing the near plane are clipped there (the attribute parameter range [ta, tb] of
+the visible piece is kept); segments wholly in front of near or behind far are dropped. Depth is
+interpolated perspective-correctly (1/depth linear in screen space) and so is the attribute
+parameter u in [0, 1] along the segment.
+
+Parallel work is split by **tile**: segments and triangles are first binned to the screen tiles
+they touch (a count pass and a fill pass over fixed chunks of segments, so every tile's list is in
+ascending segment order), then each tile is rasterized, resolved and written by one thread.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import get_thread_id, njit, prange
+
+from hairtool.kernels.shade import (
+    CALL,
+    INLINE,
+    KERNEL,
+    L_SLOT,
+    SCALAR,
+    _eye_vector,
+    hash_u01,
+    mix64,
+    shade_hair,
+    shade_mesh,
+)
+from hairtool.kernels.shadow import pcf_visibility
+
+VIEW_FIELDS = 6
+V_WIDTH, V_HEIGHT, V_NEAR, V_FAR, V_PERSP, V_WSCALE = range(VIEW_FIELDS)
+
+#: A segment shorter than this on screen (samples) has no direction to build a ribbon along.
+DEGENERATE_SAMPLES = 1e-6
+
+#: Fragments with less alpha than this are dropped (below one 8-bit level after any blending).
+MIN_ALPHA = 1.0 / 1024.0
+
+MODE_ALPHA_TO_COVERAGE = 0
+MODE_KBUFFER = 1
+
+
+# ---------------------------------------------------------------------------------------- projection
+@njit(**INLINE)
+def project_point(clip, depth_row, view, x, y, z):
+    """(sample x, sample y, view depth, 1 / w_clip) of a world point (w_clip > 0 assumed)."""
+    cx = clip[0, 0] * x + clip[0, 1] * y + clip[0, 2] * z + clip[0, 3]
+    cy = clip[1, 0] * x + clip[1, 1] * y + clip[1, 2] * z + clip[1, 3]
+    cw = clip[3, 0] * x + clip[3, 1] * y + clip[3, 2] * z + clip[3, 3]
+    depth = -(depth_row[0] * x + depth_row[1] * y + depth_row[2] * z + depth_row[3])
+    inv = 1.0 / cw if cw > 0.0 else 0.0
+    sx = (cx * inv + 1.0) * 0.5 * view[V_WIDTH]
+    sy = (1.0 - cy * inv) * 0.5 * view[V_HEIGHT]
+    return sx, sy, depth, inv
+
+
+@njit(**KERNEL)
+def project_vertices_kernel(points, widths, clip, depth_row, view, out):
+    """Fill ``screen`` (S, 4) float32 from points (S, 3) and widths (S,) (vertices behind the
+    camera get their depth only; segments touching them are clipped from world positions)."""
+    wscale = view[V_WSCALE]
+    for i in prange(points.shape[0]):
+        sx, sy, depth, inv = project_point(clip, depth_row, view, points[i, 0], points[i, 1], points[i, 2])
+        out[i, 0] = sx
+        out[i, 1] = sy
+        out[i, 2] = depth
+        out[i, 3] = widths[i] * wscale * inv
+
+
+@njit(**INLINE)
+def segment_screen(a, screen, points, widths, clip, depth_row, view):
+    """Screen-space ends of the segment from vertex a to a + 1, after near clipping.
+
+    Returns (ok, x0, y0, z0, w0, x1, y1, z1, w1, ta, tb): ok 1.0 when something is visible (0.0
+    otherwise), sample coordinates, view depths and widths (samples) of both ends, and the
+    parameter range [ta, tb] of the visible piece. (One return statement: numba passes tuples
+    returned from several through memory, ten times slower.)
+    """
+    b = a + 1
+    za = float(screen[a, 2])
+    zb = float(screen[b, 2])
+    near = view[V_NEAR]
+    far = view[V_FAR]
+    x0, y0, w0 = float(screen[a, 0]), float(screen[a, 1]), float(screen[a, 3])
+    x1, y1, w1 = float(screen[b, 0]), float(screen[b, 1]), float(screen[b, 3])
+    ta = 0.0
+    tb = 1.0
+    ok = 1.0
+    # wholly behind near or beyond far, zero width (screen width 0 iff world width 0), or NaN anywhere
+    # (every comparison with NaN is false, so these are written to fail for it)
+    if not ((za >= near or zb >= near) and (za <= far or zb <= far) and (w0 > 0.0 or w1 > 0.0)):
+        ok = 0.0
+    elif not (x0 == x0 and y0 == y0 and x1 == x1 and y1 == y1 and w0 == w0 and w1 == w1):
+        ok = 0.0
+    elif za < near or zb < near:
+        # crossing the near plane: cut at depth == near in world space and project the cut point
+        f = (near - za) / (zb - za)
+        px = points[a, 0] + f * (points[b, 0] - points[a, 0])
+        py = points[a, 1] + f * (points[b, 1] - points[a, 1])
+        pz = points[a, 2] + f * (points[b, 2] - points[a, 2])
+        sx, sy, depth, inv = project_point(clip, depth_row, view, px, py, pz)
+        depth = max(depth, near)
+        wc = (widths[a] + f * (widths[b] - widths[a])) * view[V_WSCALE] * inv
+        if za < near:
+            x0, y0, za, w0, ta = sx, sy, depth, wc, f
+        else:
+            x1, y1, zb, w1, tb = sx, sy, depth, wc, f
+    return ok, x0, y0, za, w0, x1, y1, zb, w1, ta, tb
+
+
+@njit(**SCALAR)
+def footprint_half_width(w0, w1, analytic):
+    """Half-width (samples) of a ribbon's coverage band: w_eff / 2 (+ 1/2 for the box filter)."""
+    h = 0.5 * max(max(w0, 1.0), max(w1, 1.0))
+    return h + 0.5 if analytic else h
+
+
+@njit(**SCALAR)
+def segment_frame(x0, y0, x1, y1):
+    """(dx, dy, 1 / |d|^2, nx, ny): direction and unit normal of a screen segment (non-degenerate)."""
+    dx = x1 - x0
+    dy = y1 - y0
+    len2 = dx * dx + dy * dy
+    inv_len = 1.0 / math.sqrt(len2)
+    return dx, dy, 1.0 / len2, -dy * inv_len, dx * inv_len
+
+
+#: Margin (samples) added to every band so rounding never drops a covered sample; the exact
+#: per-sample test decides.
+BAND_MARGIN = 1e-3
+
+
+@njit(**SCALAR)
+def major_range(x_major, x0, y0, x1, y1, nx, ny, h, lo, hi):
+    """[first, last] major-axis indices of the samples a band of half-width h can cover."""
+    if x_major:
+        a, b, spread = x0, x1, h * abs(nx)
+    else:
+        a, b, spread = y0, y1, h * abs(ny)
+    first = max(lo, int(math.ceil(min(a, b) - spread - 0.5 - BAND_MARGIN)))
+    last = min(hi - 1, int(math.floor(max(a, b) + spread - 0.5 + BAND_MARGIN)))
+    return first, last
+
+
+@njit(**SCALAR)
+def band(x_major, x0, y0, nx, ny, h):
+    """(v0, slope, half, u0): across the major axis the band of half-width h around a segment's
+    axis spans [v0 + (pu - u0) slope - half, ... + half] at major-axis centre pu."""
+    if x_major:
+        return y0, -nx / ny, abs(h / ny), x0
+    return x0, -ny / nx, abs(h / nx), y0
+
+
+@njit(**SCALAR)
+def minor_range(iu, v0, slope, half, u0, lo, hi):
+    """[first, last] minor-axis indices at major index iu whose centres lie in the band."""
+    vc = v0 + (iu + 0.5 - u0) * slope
+    first = max(lo, int(math.ceil(vc - half - 0.5 - BAND_MARGIN)))
+    last = min(hi - 1, int(math.floor(vc + half - 0.5 + BAND_MARGIN)))
+    return first, last
+
+
+@njit(**SCALAR)
+def coverage(ix, iy, x0, y0, w0, w1, dx, dy, inv_len2, nx, ny, last, analytic):
+    """(alpha_geometry, t) of sample (ix, iy) by one ribbon; alpha 0 where it does not cover.
+
+    t = projection parameter (screen space), owned in [0, 1) ([0, 1] on a strand's last segment);
+    d = distance to the axis; w = width at t; box: 1 if d < max(w, 1) / 2; analytic (the sample a
+    unit box across the strand): clamp(max(w, 1) / 2 + 1/2 - d, 0, 1); both times min(w, 1).
+    """
+    qx = ix + 0.5 - x0
+    qy = iy + 0.5 - y0
+    t = (qx * dx + qy * dy) * inv_len2
+    alpha = 0.0
+    if t >= 0.0 and (t < 1.0 or (t == 1.0 and last)):
+        d = abs(qx * nx + qy * ny)
+        w = w0 + t * (w1 - w0)
+        half = 0.5 * max(w, 1.0)
+        if analytic:
+            cov = min(1.0, half + 0.5 - d)
+        else:
+            cov = 1.0 if d < half else 0.0
+        if cov > 0.0:
+            alpha = min(w, 1.0) * cov
+    return alpha, t
+
+
+@njit(**SCALAR)
+def depth_at(t, z0, z1, iz0, iz1, persp):
+    """View depth at screen parameter t: 1/depth is linear in screen space (iz = 1/z at the ends)."""
+    if persp:
+        return 1.0 / (iz0 + t * (iz1 - iz0))
+    return z0 + t * (z1 - z0)
+
+
+@njit(**SCALAR)
+def param_at(t, z, iz1, ta, tb, persp):
+    """Attribute parameter u along the whole segment at screen parameter t, depth z (perspective-correct)."""
+    tw = t * iz1 * z if persp else t
+    return ta + tw * (tb - ta)
+
+
+# ---------------------------------------------------------------------------------------- binning
+@njit(**INLINE)
+def run_bounds(r, runs, screen, points, widths, clip, depth_row, view, analytic):
+    """(ok, lo_x, lo_y, hi_x, hi_y): the box (samples) that run r's visible segments can cover (ok 1.0)."""
+    lo_x = np.inf
+    lo_y = np.inf
+    hi_x = -np.inf
+    hi_y = -np.inf
+    for a in range(runs[r, 1], runs[r, 1] + runs[r, 2]):
+        ok, x0, y0, _z0, w0, x1, y1, _z1, w1, _ta, _tb = segment_screen(
+            a, screen, points, widths, clip, depth_row, view
+        )
+        if ok == 0.0:
+            continue
+        h = footprint_half_width(w0, w1, analytic)
+        lo_x = min(lo_x, min(x0, x1) - h)
+        hi_x = max(hi_x, max(x0, x1) + h)
+        lo_y = min(lo_y, min(y0, y1) - h)
+        hi_y = max(hi_y, max(y0, y1) + h)
+    ok = 1.0 if (lo_x <= hi_x and lo_y <= hi_y) else 0.0  # 0 for no visible segment (and for NaN)
+    return ok, lo_x, lo_y, hi_x, hi_y
+
+
+@njit(**KERNEL)
+def bin_runs_kernel(
+    chunk_bounds, runs, screen, points, widths, clip, depth_row, view, analytic, tile_samples, ntx, nty, fill,
+    counts, cursor, items,
+):  # fmt: skip
+    """Count (fill=False: counts[chunk, tile] += 1) or list (fill=True: items[cursor[chunk, tile]++] = r)
+    the runs of consecutive segments whose bounding box touches each tile. Chunks are fixed
+    ranges of runs, so each tile's list is in ascending run order and no two threads write alike."""
+    width = view[V_WIDTH]
+    height = view[V_HEIGHT]
+    for ch in prange(len(chunk_bounds) - 1):
+        for r in range(chunk_bounds[ch], chunk_bounds[ch + 1]):
+            ok, lo_x, lo_y, hi_x, hi_y = run_bounds(
+                r, runs, screen, points, widths, clip, depth_row, view, analytic
+            )
+            if ok == 0.0 or hi_x < 0.0 or hi_y < 0.0 or lo_x >= width or lo_y >= height:
+                continue
+            tx0 = max(0, int(math.floor(lo_x / tile_samples)))
+            tx1 = min(ntx - 1, int(math.floor(hi_x / tile_samples)))
+            ty0 = max(0, int(math.floor(lo_y / tile_samples)))
+            ty1 = min(nty - 1, int(math.floor(hi_y / tile_samples)))
+            for ty in range(ty0, ty1 + 1):
+                for tx in range(tx0, tx1 + 1):
+                    t = ty * ntx + tx
+                    if fill:
+                        items[cursor[ch, t]] = r
+                        cursor[ch, t] += 1
+                    else:
+                        counts[ch, t] += 1
+
+
+@njit(**KERNEL)
+def bin_triangles_kernel(chunk_bounds, tri_screen, view, tile_samples, ntx, nty, fill, counts, cursor, items):
+    """As :func:`bin_runs_kernel`, for projected triangles (F, 3, 3) by bounding box."""
+    for ch in prange(len(chunk_bounds) - 1):
+        for f in range(chunk_bounds[ch], chunk_bounds[ch + 1]):
+            lo_x = min(tri_screen[f, 0, 0], min(tri_screen[f, 1, 0], tri_screen[f, 2, 0]))
+            hi_x = max(tri_screen[f, 0, 0], max(tri_screen[f, 1, 0], tri_screen[f, 2, 0]))
+            lo_y = min(tri_screen[f, 0, 1], min(tri_screen[f, 1, 1], tri_screen[f, 2, 1]))
+            hi_y = max(tri_screen[f, 0, 1], max(tri_screen[f, 1, 1], tri_screen[f, 2, 1]))
+            if not (lo_x <= hi_x and lo_y <= hi_y):
+                continue  # NaN corners
+            if hi_x < 0.0 or hi_y < 0.0 or lo_x >= view[V_WIDTH] or lo_y >= view[V_HEIGHT]:
+                continue
+            tx0 = max(0, int(math.floor(lo_x / tile_samples)))
+            tx1 = min(ntx - 1, int(math.floor(hi_x / tile_samples)))
+            ty0 = max(0, int(math.floor(lo_y / tile_samples)))
+            ty1 = min(nty - 1, int(math.floor(hi_y / tile_samples)))
+            for ty in range(ty0, ty1 + 1):
+                for tx in range(tx0, tx1 + 1):
+                    t = ty * ntx + tx
+                    if fill:
+                        items[cursor[ch, t]] = f
+                        cursor[ch, t] += 1
+                    else:
+                        counts[ch, t] += 1
+
+
+# ---------------------------------------------------------------------------------------- triangles
+@njit(**CALL)
+def raster_triangles_in_tile(
+    t0, t1, items, tri_screen, persp, sx0, sy0, sx1, sy1, stride, zbuf, tri_id, bary1, bary2
+):
+    """Nearest triangle per sample of the tile [sx0, sx1) x [sy0, sy1) (samples): depth, id and
+    perspective-correct barycentrics of corners 1 and 2. Inclusive edges (a shared edge's samples
+    are claimed by both triangles; the depth test keeps one)."""
+    for it in range(t0, t1):
+        f = items[it]
+        ax, ay, az = tri_screen[f, 0, 0], tri_screen[f, 0, 1], tri_screen[f, 0, 2]
+        bx, by, bz = tri_screen[f, 1, 0], tri_screen[f, 1, 1], tri_screen[f, 1, 2]
+        cx, cy, cz = tri_screen[f, 2, 0], tri_screen[f, 2, 1], tri_screen[f, 2, 2]
+        area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+        if not (area != 0.0 and area == area):
+            continue
+        inv_area = 1.0 / area
+        lo_x = max(sx0, int(math.ceil(min(ax, min(bx, cx)) - 0.5)))
+        hi_x = min(sx1 - 1, int(math.floor(max(ax, max(bx, cx)) - 0.5)))
+        lo_y = max(sy0, int(math.ceil(min(ay, min(by, cy)) - 0.5)))
+        hi_y = min(sy1 - 1, int(math.floor(max(ay, max(by, cy)) - 0.5)))
+        for iy in range(lo_y, hi_y + 1):
+            py = iy + 0.5
+            for ix in range(lo_x, hi_x + 1):
+                px = ix + 0.5
+                # barycentrics by edge functions, sign-normalized by the area
+                wa = ((bx - px) * (cy - py) - (by - py) * (cx - px)) * inv_area
+                wb = ((cx - px) * (ay - py) - (cy - py) * (ax - px)) * inv_area
+                wc = 1.0 - wa - wb
+                if wa < 0.0 or wb < 0.0 or wc < 0.0:
+                    continue
+                if persp:
+                    ia = wa / az
+                    ib = wb / bz
+                    ic = wc / cz
+                    s = ia + ib + ic
+                    z = 1.0 / s
+                    b1 = ib / s
+                    b2 = ic / s
+                else:
+                    z = wa * az + wb * bz + wc * cz
+                    b1 = wb
+                    b2 = wc
+                s_idx = (iy - sy0) * stride + (ix - sx0)
+                if z < zbuf[s_idx]:
+                    zbuf[s_idx] = z
+                    tri_id[s_idx] = f
+                    bary1[s_idx] = b1
+                    bary2[s_idx] = b2
+
+
+# ---------------------------------------------------------------------------------------- resolve helpers
+@njit(**SCALAR)
+def _lerp_unit(ax, ay, az, bx, by, bz, u, fx, fy, fz):
+    """normalize(a + u (b - a)), falling back to normalize(f), then +Y."""
+    x = ax + u * (bx - ax)
+    y = ay + u * (by - ay)
+    z = az + u * (bz - az)
+    n = math.sqrt(x * x + y * y + z * z)
+    if not n > 1e-12:
+        x, y, z = fx, fy, fz
+        n = math.sqrt(x * x + y * y + z * z)
+        if not n > 1e-12:
+            x, y, z, n = 0.0, 1.0, 0.0, 1.0
+    return x / n, y / n, z / n
+
+
+@njit(**CALL)
+def shade_hair_fragment(
+    seg, u, six, siy, seg_start, seg_curve, points, tangents, colors, color_per_vertex, vertex_vis,
+    per_pixel_shadow, bias, noise_amount, strand_ids, seed, eye, persp, lights, material, smaps, light_clip,
+    light_depth_row, light_params, taps, vis,
+):  # fmt: skip
+    """Linear RGB of hair fragment (segment seg, parameter u) seen at sample (six, siy)."""
+    a = seg_start[seg]
+    b = a + 1
+    c = seg_curve[seg]
+    # position, smooth tangent, eye vector, base colour
+    px = points[a, 0] + u * (points[b, 0] - points[a, 0])
+    py = points[a, 1] + u * (points[b, 1] - points[a, 1])
+    pz = points[a, 2] + u * (points[b, 2] - points[a, 2])
+    tx, ty, tz = _lerp_unit(
+        tangents[a, 0], tangents[a, 1], tangents[a, 2], tangents[b, 0], tangents[b, 1], tangents[b, 2], u,
+        points[b, 0] - points[a, 0], points[b, 1] - points[a, 1], points[b, 2] - points[a, 2],
+    )  # fmt: skip
+    vx, vy, vz = _eye_vector(eye, persp, px, py, pz)
+    if color_per_vertex:
+        br = colors[a, 0] + u * (colors[b, 0] - colors[a, 0])
+        bg = colors[a, 1] + u * (colors[b, 1] - colors[a, 1])
+        bb = colors[a, 2] + u * (colors[b, 2] - colors[a, 2])
+    else:
+        br, bg, bb = colors[c, 0], colors[c, 1], colors[c, 2]
+    # visibility per light: interpolated per-vertex PCF, or PCF here
+    for k in range(lights.shape[0]):
+        slot = int(lights[k, L_SLOT])
+        if slot < 0:
+            vis[k] = 1.0
+        elif per_pixel_shadow:
+            vis[k] = pcf_visibility(
+                smaps[slot],
+                light_clip[slot],
+                light_depth_row[slot],
+                light_params[slot],
+                taps[slot],
+                px,
+                py,
+                pz,
+            )
+        else:
+            vis[k] = vertex_vis[a, slot] + u * (vertex_vis[b, slot] - vertex_vis[a, slot])
+    # tangent jitter: per-strand bias plus per-sample noise
+    jitter = bias[c] if len(bias) else 0.0
+    if noise_amount > 0.0:
+        jitter += noise_amount * (2.0 * hash_u01(strand_ids[c], six, siy, seed) - 1.0)
+    return shade_hair(px, py, pz, tx, ty, tz, vx, vy, vz, br, bg, bb, vis, jitter, lights, material)
+
+
+@njit(**CALL)
+def shade_mesh_sample(
+    f, b1, b2, tri_corners, tri_normals, tri_colors, eye, persp, lights, material, smaps, light_clip,
+    light_depth_row, light_params, taps, vis,
+):  # fmt: skip
+    """Linear RGB of triangle f at perspective-correct barycentrics (1 - b1 - b2, b1, b2)."""
+    b0 = 1.0 - b1 - b2
+    px = b0 * tri_corners[f, 0, 0] + b1 * tri_corners[f, 1, 0] + b2 * tri_corners[f, 2, 0]
+    py = b0 * tri_corners[f, 0, 1] + b1 * tri_corners[f, 1, 1] + b2 * tri_corners[f, 2, 1]
+    pz = b0 * tri_corners[f, 0, 2] + b1 * tri_corners[f, 1, 2] + b2 * tri_corners[f, 2, 2]
+    nx = b0 * tri_normals[f, 0, 0] + b1 * tri_normals[f, 1, 0] + b2 * tri_normals[f, 2, 0]
+    ny = b0 * tri_normals[f, 0, 1] + b1 * tri_normals[f, 1, 1] + b2 * tri_normals[f, 2, 1]
+    nz = b0 * tri_normals[f, 0, 2] + b1 * tri_normals[f, 1, 2] + b2 * tri_normals[f, 2, 2]
+    n = math.sqrt(nx * nx + ny * ny + nz * nz)
+    if n > 0.0:
+        nx, ny, nz = nx / n, ny / n, nz / n
+    br = b0 * tri_colors[f, 0, 0] + b1 * tri_colors[f, 1, 0] + b2 * tri_colors[f, 2, 0]
+    bg = b0 * tri_colors[f, 0, 1] + b1 * tri_colors[f, 1, 1] + b2 * tri_colors[f, 2, 1]
+    bb = b0 * tri_colors[f, 0, 2] + b1 * tri_colors[f, 1, 2] + b2 * tri_colors[f, 2, 2]
+    vx, vy, vz = _eye_vector(eye, persp, px, py, pz)
+    for k in range(lights.shape[0]):
+        slot = int(lights[k, L_SLOT])
+        if slot < 0:
+            vis[k] = 1.0
+        else:
+            vis[k] = pcf_visibility(
+                smaps[slot],
+                light_clip[slot],
+                light_depth_row[slot],
+                light_params[slot],
+                taps[slot],
+                px,
+                py,
+                pz,
+            )
+    return shade_mesh(px, py, pz, nx, ny, nz, vx, vy, vz, br, bg, bb, vis, lights, material)
+
+
+@njit(**INLINE)
+def _tail_add(tail_rgb, tail_sum, tail_trans, s, vertex_rgb, a, u, alpha):
+    """Accumulate one fragment (vertex colours at u along segment a..a+1) into the tail of sample s."""
+    for ch in range(3):
+        tail_rgb[s, ch] += alpha * (vertex_rgb[a, ch] + u * (vertex_rgb[a + 1, ch] - vertex_rgb[a, ch]))
+    tail_sum[s] += alpha
+    tail_trans[s] *= 1.0 - alpha
+
+
+@njit(**SCALAR)
+def thin_columns(uu0, du, dv, lo, hi):
+    """(first, last, 1 / du, dv / du): the major-axis columns a thin segment owns, those whose centre
+    lies in [min(u0, u1), max(u0, u1)) (consecutive segments of a strand share none), clamped to [lo, hi)."""
+    u_lo = min(uu0, uu0 + du)
+    u_hi = max(uu0, uu0 + du)
+    first = max(lo, int(math.ceil(u_lo - 0.5)))
+    last = min(hi - 1, int(math.ceil(u_hi - 0.5)) - 1)
+    inv_du = 1.0 / du
+    return first, last, inv_du, dv * inv_du
+
+
+@njit(**INLINE)
+def _fragment(
+    ix, iy, alpha, tt, k, a, geo, cfg, limits, hash_strand, persp, kbuffer, opacity_per_vertex, mesh_z, frag_z,
+    frag_a, frag_seg, frag_u, frag_n, tail_rgb, tail_sum, tail_trans, vertex_rgb, seg_start, lut_div, lut_mod,
+):  # fmt: skip
+    """Depth-test one hair fragment (segment k at screen parameter tt, geometric alpha) at sample
+    (ix, iy) of the tile and keep it: alpha to coverage (nearest passing fragment) or k-buffer.
+
+    Packed (CPython passes more than 30 arguments as *args, which numba cannot inline):
+    geo = (z0, z1, 1/z0, 1/z1, ta, tb, opacity a, opacity b) of the segment; cfg = (tile's first
+    sample x, y, row stride, k, tile's first pixel x, y, image width, n); limits = (near, far, n*n,
+    hash -> [0, n*n) scale).
+    """
+    z0, z1, iz0, iz1, ta, tb, op_a, op_b = geo
+    sx0, sy0, stride, kcap, pix_x0, pix_y0, width, n = cfg
+    near, far, n2, rot_scale = limits
+    if alpha <= 0.0:
+        return
+    s = (iy - sy0) * stride + (ix - sx0)
+    z = depth_at(tt, z0, z1, iz0, iz1, persp)
+    if z >= mesh_z[s] or z < near or z > far:
+        return
+    if not kbuffer and z >= frag_z[s]:
+        return
+    u = param_at(tt, z, iz1, ta, tb, persp)
+    if opacity_per_vertex:
+        alpha *= op_a + u * (op_b - op_a)
+    else:
+        alpha *= op_a
+    if alpha < MIN_ALPHA:
+        return
+    if not kbuffer:
+        # stratified threshold: the n*n samples of a pixel get thresholds j / n2 rotated by a
+        # per-(strand, pixel) offset, so about alpha * n2 of them pass
+        lx = ix - sx0
+        ly = iy - sy0
+        pixel = (pix_y0 + lut_div[ly]) * width + pix_x0 + lut_div[lx]
+        hsh = mix64(hash_strand + np.uint64(pixel) * np.uint64(0xD1B54A32D192ED03))
+        thr = (lut_mod[ly] * n + lut_mod[lx]) + float(hsh >> np.uint64(11)) * rot_scale
+        if thr >= n2:
+            thr -= n2
+        if alpha * n2 > thr:
+            frag_z[s] = z
+            frag_seg[s] = k
+            frag_u[s] = u
+        return
+    base = s * kcap
+    cnt = frag_n[s]
+    if cnt == kcap and z >= frag_z[base + cnt - 1]:
+        # behind the k nearest: into the tail
+        _tail_add(tail_rgb, tail_sum, tail_trans, s, vertex_rgb, a, u, alpha)
+        return
+    if cnt == kcap:
+        # evict the farthest of the k into the tail
+        e = base + cnt - 1
+        _tail_add(tail_rgb, tail_sum, tail_trans, s, vertex_rgb, seg_start[frag_seg[e]], frag_u[e], frag_a[e])
+        cnt -= 1
+    # insertion into the sorted list (stable: after equal depths)
+    j = cnt
+    while j > 0 and frag_z[base + j - 1] > z:
+        frag_z[base + j] = frag_z[base + j - 1]
+        frag_a[base + j] = frag_a[base + j - 1]
+        frag_seg[base + j] = frag_seg[base + j - 1]
+        frag_u[base + j] = frag_u[base + j - 1]
+        j -= 1
+    frag_z[base + j] = z
+    frag_a[base + j] = alpha
+    frag_seg[base + j] = k
+    frag_u[base + j] = u
+    frag_n[s] = cnt + 1
+
+
+# ---------------------------------------------------------------------------------------- the tile kernel
+@njit(**KERNEL)
+def raster_tiles_kernel(
+    mode, n, kmax, tile, tile_order,
+    # hair
+    runs, seg_start, seg_curve, seg_last, screen, points, widths, tangents, colors, color_per_vertex, opacity,
+    opacity_per_vertex, strand_ids, clip, depth_row, view, hair_offsets, hair_items,
+    # meshes
+    tri_screen, tri_corners, tri_normals, tri_colors, mesh_offsets, mesh_items,
+    # shading
+    vertex_vis, per_pixel_shadow, vertex_rgb, bias, noise_amount, seed, eye, lights, material, smaps,
+    light_clip, light_depth_row, light_params, taps,
+    # per-thread scratch (see hairtool.preview.render.tile_scratch)
+    s_mesh_z, s_mesh_f, s_mesh_b1, s_mesh_b2, s_frag_z, s_frag_a, s_frag_seg, s_frag_u, s_frag_n, s_tail_rgb,
+    s_tail_sum, s_tail_trans, s_vis, s_lut,
+    # output
+    out_rgba, out_depth,
+):  # fmt: skip
+    """Rasterize, composite and box-filter every tile into out_rgba (H, W, 4) float32 (linear RGB
+    premultiplied by A, A the coverage) and out_depth (H, W) float32 (nearest view depth, inf).
+
+    mode MODE_ALPHA_TO_COVERAGE: one hair fragment per sample, the nearest whose alpha beats a
+    stratified per-(strand, pixel) threshold (no sorting; box coverage). MODE_KBUFFER (analytic
+    coverage): the kmax nearest fragments per sample in depth order, blended front to back, and every
+    other fragment accumulated into an order-independent tail (alpha-weighted mean of per-vertex
+    colours; its total transmittance is exact) composited behind them.
+    """
+    height, width = out_depth.shape
+    ts = tile * n
+    ntx = (width + tile - 1) // tile
+    n2 = n * n
+    persp = view[V_PERSP] > 0.0
+    near = view[V_NEAR]
+    far = view[V_FAR]
+    kbuffer = mode == MODE_KBUFFER
+    kcap = kmax if kbuffer else 1
+    rot_scale = n2 / 9007199254740992.0  # 53-bit hash -> [0, n2)
+    lut_div = s_lut[0]  # sample offset in a tile -> pixel offset, and sample index in its pixel
+    lut_mod = s_lut[1]
+    limits = (near, far, float(n2), rot_scale)
+    for oi in prange(len(tile_order)):
+        t = tile_order[oi]
+        tid = get_thread_id()
+        tx = t % ntx
+        ty = t // ntx
+        sx0 = tx * ts
+        sy0 = ty * ts
+        sx1 = min(sx0 + ts, width * n)
+        sy1 = min(sy0 + ts, height * n)
+        stride = sx1 - sx0
+        ns = stride * (sy1 - sy0)
+        vis = s_vis[tid]
+        pix_x0 = tx * tile
+        pix_y0 = ty * tile
+        cfg = (sx0, sy0, stride, kcap, pix_x0, pix_y0, width, n)
+        # ---- clear this thread's tile buffers
+        mesh_z = s_mesh_z[tid]
+        mesh_f = s_mesh_f[tid]
+        mesh_b1 = s_mesh_b1[tid]
+        mesh_b2 = s_mesh_b2[tid]
+        frag_z = s_frag_z[tid]
+        frag_a = s_frag_a[tid]
+        frag_seg = s_frag_seg[tid]
+        frag_u = s_frag_u[tid]
+        frag_n = s_frag_n[tid]
+        tail_rgb = s_tail_rgb[tid]
+        tail_sum = s_tail_sum[tid]
+        tail_trans = s_tail_trans[tid]
+        for s in range(ns):
+            mesh_z[s] = np.inf
+            mesh_f[s] = -1
+        for s in range(ns * kcap):
+            frag_z[s] = np.inf
+            frag_seg[s] = -1
+        if kbuffer:
+            for s in range(ns):
+                frag_n[s] = 0
+                tail_rgb[s, 0] = 0.0
+                tail_rgb[s, 1] = 0.0
+                tail_rgb[s, 2] = 0.0
+                tail_sum[s] = 0.0
+                tail_trans[s] = 1.0
+        # ---- opaque triangles: nearest per sample
+        if mesh_offsets[t + 1] > mesh_offsets[t]:
+            raster_triangles_in_tile(
+                mesh_offsets[t], mesh_offsets[t + 1], mesh_items, tri_screen, persp, sx0, sy0, sx1, sy1, stride,
+                mesh_z, mesh_f, mesh_b1, mesh_b2,
+            )  # fmt: skip
+        # ---- hair fragments
+        for it in range(hair_offsets[t], hair_offsets[t + 1]):
+            run = hair_items[it]
+            for j in range(runs[run, 2]):
+                k = runs[run, 0] + j
+                a = runs[run, 1] + j
+                ok, x0, y0, z0, w0, x1, y1, z1, w1, ta, tb = segment_screen(
+                    a, screen, points, widths, clip, depth_row, view
+                )
+                if ok == 0.0:
+                    continue
+                h = footprint_half_width(w0, w1, kbuffer)
+                if (
+                    max(x0, x1) + h < sx0
+                    or min(x0, x1) - h > sx1
+                    or max(y0, y1) + h < sy0
+                    or min(y0, y1) - h > sy1
+                ):
+                    continue
+                if (x1 - x0) * (x1 - x0) + (y1 - y0) * (y1 - y0) < DEGENERATE_SAMPLES * DEGENERATE_SAMPLES:
+                    continue
+                dx, dy, inv_len2, nx, ny = segment_frame(x0, y0, x1, y1)
+                iz0 = 1.0 / z0
+                iz1 = 1.0 / z1
+                c = seg_curve[k]
+                last = seg_last[k] != 0
+                op_a = opacity[a] if opacity_per_vertex else opacity[c]
+                op_b = opacity[a + 1] if opacity_per_vertex else op_a
+                hash_strand = np.uint64(strand_ids[c]) * np.uint64(0x9E3779B97F4A7C15) + np.uint64(seed)
+                geo = (z0, z1, iz0, iz1, ta, tb, op_a, op_b)
+                x_major = abs(dx) >= abs(dy)
+                if x_major:
+                    lo_u, hi_u, lo_v, hi_v = sx0, sx1, sy0, sy1
+                    uu0, vv0, du, dv = x0, y0, dx, dy
+                else:
+                    lo_u, hi_u, lo_v, hi_v = sy0, sy1, sx0, sx1
+                    uu0, vv0, du, dv = y0, x0, dy, dx
+                stretch = math.sqrt(dx * dx + dy * dy) / abs(du)  # ribbon height per unit width, in a column
+                if max(w0, w1) * stretch <= 1.0:
+                    # ---- thin ribbon: at most one sample high in every column it crosses
+                    first_u, last_u, inv_du, slope = thin_columns(uu0, du, dv, lo_u, hi_u)
+                    for iu in range(first_u, last_u + 1):
+                        tt = (iu + 0.5 - uu0) * inv_du
+                        vc = vv0 + (iu + 0.5 - uu0) * slope
+                        area = (w0 + tt * (w1 - w0)) * stretch
+                        if kbuffer:
+                            # tent across the two nearest rows (Wu): the unit box filter of a thin line
+                            r0 = int(math.floor(vc - 0.5))
+                            f = vc - 0.5 - r0
+                            for q in range(2):
+                                iv = r0 + q
+                                weight = 1.0 - f if q == 0 else f
+                                if iv < lo_v or iv >= hi_v or weight <= 0.0:
+                                    continue
+                                ix, iy = (iu, iv) if x_major else (iv, iu)
+                                _fragment(
+                                    ix, iy, area * weight, tt, k, a, geo, cfg, limits, hash_strand, persp, kbuffer, opacity_per_vertex,
+                                    mesh_z, frag_z, frag_a, frag_seg, frag_u, frag_n, tail_rgb, tail_sum, tail_trans, vertex_rgb,
+                                    seg_start, lut_div, lut_mod,
+                                )  # fmt: skip
+                        else:
+                            iv = int(math.floor(vc))
+                            if iv < lo_v or iv >= hi_v:
+                                continue
+                            ix, iy = (iu, iv) if x_major else (iv, iu)
+                            _fragment(
+                                ix, iy, area, tt, k, a, geo, cfg, limits, hash_strand, persp, kbuffer, opacity_per_vertex,
+                                mesh_z, frag_z, frag_a, frag_seg, frag_u, frag_n, tail_rgb, tail_sum, tail_trans, vertex_rgb,
+                                seg_start, lut_div, lut_mod,
+                            )  # fmt: skip
+                    continue
+                # ---- wide ribbon: the band across the major axis, every sample tested
+                first_u, last_u = major_range(x_major, x0, y0, x1, y1, nx, ny, h, lo_u, hi_u)
+                v0, slope, half, u0 = band(x_major, x0, y0, nx, ny, h)
+                for iu in range(first_u, last_u + 1):
+                    first_v, last_v = minor_range(iu, v0, slope, half, u0, lo_v, hi_v)
+                    for iv in range(first_v, last_v + 1):
+                        ix, iy = (iu, iv) if x_major else (iv, iu)
+                        alpha, tt = coverage(ix, iy, x0, y0, w0, w1, dx, dy, inv_len2, nx, ny, last, kbuffer)
+                        if alpha <= 0.0:
+                            continue
+                        _fragment(
+                            ix, iy, alpha, tt, k, a, geo, cfg, limits, hash_strand, persp, kbuffer, opacity_per_vertex,
+                            mesh_z, frag_z, frag_a, frag_seg, frag_u, frag_n, tail_rgb, tail_sum, tail_trans, vertex_rgb,
+                            seg_start, lut_div, lut_mod,
+                        )  # fmt: skip
+        # ---- resolve: shade, composite front to back, box filter the n x n samples of each pixel
+        px0 = tx * tile
+        py0 = ty * tile
+        px1 = min(px0 + tile, width)
+        py1 = min(py0 + tile, height)
+        for py in range(py0, py1):
+            for px in range(px0, px1):
+                acc_r = 0.0
+                acc_g = 0.0
+                acc_b = 0.0
+                acc_a = 0.0
+                zmin = np.inf
+                for sj in range(n):
+                    for si in range(n):
+                        six = px * n + si
+                        siy = py * n + sj
+                        s = (siy - sy0) * stride + (six - sx0)
+                        cr = 0.0
+                        cg = 0.0
+                        cb = 0.0
+                        trans = 1.0
+                        if not kbuffer:
+                            if frag_seg[s] >= 0:
+                                cr, cg, cb = shade_hair_fragment(
+                                    frag_seg[s], frag_u[s], six, siy, seg_start, seg_curve, points,
+                                    tangents, colors, color_per_vertex, vertex_vis, per_pixel_shadow, bias, noise_amount,
+                                    strand_ids, seed, eye, persp, lights, material, smaps, light_clip, light_depth_row,
+                                    light_params, taps, vis,
+                                )  # fmt: skip
+                                trans = 0.0
+                                zmin = min(zmin, frag_z[s])
+                        else:
+                            base = s * kcap
+                            cnt = frag_n[s]
+                            for q in range(cnt):
+                                fa = frag_a[base + q]
+                                hr, hg, hb = shade_hair_fragment(
+                                    frag_seg[base + q], frag_u[base + q], six, siy, seg_start, seg_curve, points,
+                                    tangents, colors, color_per_vertex, vertex_vis, per_pixel_shadow, bias, noise_amount,
+                                    strand_ids, seed, eye, persp, lights, material, smaps, light_clip, light_depth_row,
+                                    light_params, taps, vis,
+                                )  # fmt: skip
+                                cr += trans * fa * hr
+                                cg += trans * fa * hg
+                                cb += trans * fa * hb
+                                trans *= 1.0 - fa
+                            if cnt > 0:
+                                zmin = min(zmin, frag_z[base])
+                            if tail_sum[s] > 0.0:
+                                tail_alpha = 1.0 - tail_trans[s]
+                                scale = trans * tail_alpha / tail_sum[s]
+                                cr += scale * tail_rgb[s, 0]
+                                cg += scale * tail_rgb[s, 1]
+                                cb += scale * tail_rgb[s, 2]
+                                trans *= 1.0 - tail_alpha
+                        if trans > 0.0 and mesh_f[s] >= 0:
+                            mr, mg, mb = shade_mesh_sample(
+                                mesh_f[s], mesh_b1[s], mesh_b2[s], tri_corners, tri_normals, tri_colors, eye,
+                                persp, lights, material, smaps, light_clip, light_depth_row, light_params, taps,
+                                vis,
+                            )  # fmt: skip
+                            cr += trans * mr
+                            cg += trans * mg
+                            cb += trans * mb
+                            trans = 0.0
+                            zmin = min(zmin, mesh_z[s])
+                        acc_r += cr
+                        acc_g += cg
+                        acc_b += cb
+                        acc_a += 1.0 - trans
+                inv = 1.0 / n2
+                out_rgba[py, px, 0] = acc_r * inv
+                out_rgba[py, px, 1] = acc_g * inv
+                out_rgba[py, px, 2] = acc_b * inv
+                out_rgba[py, px, 3] = acc_a * inv
+                out_depth[py, px] = zmin
+
+
+# ---------------------------------------------------------------------------------------- shadow maps
+@njit(**KERNEL)
+def shadow_depth_tiles_kernel(
+    tile, tile_order, runs, screen, points, widths, clip, depth_row, view, hair_offsets, hair_items, tri_screen, mesh_offsets, mesh_items, s_zbuf, s_tri, s_bary, out,
+):  # fmt: skip
+    """Nearest light-view depth per texel, out (R, R) float32 (+inf where empty), by tiles.
+
+    Hair at most one texel wide is drawn as a one-texel line (the texel holding the axis in every
+    column it crosses), wider hair by point-sampling texel centres with the main pass's box coverage,
+    so every strand casts a shadow; triangles as in the main pass.
+    Zero-width strands cast nothing. s_zbuf, s_bary (T, tile^2) float32 and s_tri (T, tile^2) int32
+    are per-thread scratch.
+    """
+    height, width = out.shape
+    ntx = (width + tile - 1) // tile
+    persp = view[V_PERSP] > 0.0
+    for oi in prange(len(tile_order)):
+        t = tile_order[oi]
+        tid = get_thread_id()
+        tx = t % ntx
+        ty = t // ntx
+        sx0 = tx * tile
+        sy0 = ty * tile
+        sx1 = min(sx0 + tile, width)
+        sy1 = min(sy0 + tile, height)
+        stride = sx1 - sx0
+        ns = stride * (sy1 - sy0)
+        zbuf = s_zbuf[tid]
+        for s in range(ns):
+            zbuf[s] = np.inf
+        if mesh_offsets[t + 1] > mesh_offsets[t]:
+            raster_triangles_in_tile(
+                mesh_offsets[t], mesh_offsets[t + 1], mesh_items, tri_screen, persp, sx0, sy0, sx1, sy1, stride,
+                zbuf, s_tri[tid], s_bary[tid], s_bary[tid],
+            )  # fmt: skip
+        for it in range(hair_offsets[t], hair_offsets[t + 1]):
+            run = hair_items[it]
+            for j in range(runs[run, 2]):
+                a = runs[run, 1] + j
+                ok, x0, y0, z0, w0, x1, y1, z1, w1, _ta, _tb = segment_screen(
+                    a, screen, points, widths, clip, depth_row, view
+                )
+                if ok == 0.0:
+                    continue
+                h = footprint_half_width(w0, w1, False)
+                if (
+                    max(x0, x1) + h < sx0
+                    or min(x0, x1) - h > sx1
+                    or max(y0, y1) + h < sy0
+                    or min(y0, y1) - h > sy1
+                ):
+                    continue
+                if (x1 - x0) * (x1 - x0) + (y1 - y0) * (y1 - y0) < DEGENERATE_SAMPLES * DEGENERATE_SAMPLES:
+                    continue
+                dx, dy, inv_len2, nx, ny = segment_frame(x0, y0, x1, y1)
+                iz0 = 1.0 / z0
+                iz1 = 1.0 / z1
+                x_major = abs(dx) >= abs(dy)
+                if x_major:
+                    lo_u, hi_u, lo_v, hi_v = sx0, sx1, sy0, sy1
+                    uu0, vv0, du, dv = x0, y0, dx, dy
+                else:
+                    lo_u, hi_u, lo_v, hi_v = sy0, sy1, sx0, sx1
+                    uu0, vv0, du, dv = y0, x0, dy, dx
+                if max(w0, w1) <= 1.0:
+                    # at most a texel wide: a one-texel line, the texel each crossed column's axis point is in
+                    first_u, last_u, inv_du, slope = thin_columns(uu0, du, dv, lo_u, hi_u)
+                    for iu in range(first_u, last_u + 1):
+                        tt = (iu + 0.5 - uu0) * inv_du
+                        iv = int(math.floor(vv0 + (iu + 0.5 - uu0) * slope))
+                        if iv < lo_v or iv >= hi_v:
+                            continue
+                        ix, iy = (iu, iv) if x_major else (iv, iu)
+                        z = depth_at(tt, z0, z1, iz0, iz1, persp)
+                        s = (iy - sy0) * stride + (ix - sx0)
+                        if z < zbuf[s]:
+                            zbuf[s] = z
+                    continue
+                first_u, last_u = major_range(x_major, x0, y0, x1, y1, nx, ny, h, lo_u, hi_u)
+                v0, slope, half, u0 = band(x_major, x0, y0, nx, ny, h)
+                for iu in range(first_u, last_u + 1):
+                    first_v, last_v = minor_range(iu, v0, slope, half, u0, lo_v, hi_v)
+                    for iv in range(first_v, last_v + 1):
+                        ix, iy = (iu, iv) if x_major else (iv, iu)
+                        alpha, tt = coverage(ix, iy, x0, y0, w0, w1, dx, dy, inv_len2, nx, ny, True, False)
+                        if alpha <= 0.0:
+                            continue
+                        z = depth_at(tt, z0, z1, iz0, iz1, persp)
+                        s = (iy - sy0) * stride + (ix - sx0)
+                        if z < zbuf[s]:
+                            zbuf[s] = z
+        for iy in range(sy0, sy1):
+            for ix in range(sx0, sx1):
+                out[iy, ix] = zbuf[(iy - sy0) * stride + (ix - sx0)]

@@ -1,0 +1,99 @@
+"""Shadow-map lookups (numba): percentage-closer filtering, plain or absorption-weighted.
+
+A shadow map (R, R) float32 holds, per texel, the light-view depth of the nearest occluder (hair
+or mesh; +inf where nothing is). It is rendered by
+:func:`hairtool.kernels.raster_hair.shadow_depth_tiles_kernel` with the light's own camera.
+
+PCF: a point p projects to texel coordinates (u, v) and light depth z. Each of the ``taps``
+offsets (a Vogel disk of radius ``radius`` texels, centre first) reads one texel's occluder depth
+z_occ; the tap is occluded when ``d = z - z_occ - bias > 0``. Plain PCF counts occluded taps;
+absorption-weighted PCF (translucent hair) weighs each by ``1 - exp(-sigma_a d)``, d the depth
+behind the first occluder. Visibility = 1 - (weighted occluded taps) / taps, in [0, 1]. A point
+outside the map, or behind no occluder, is lit.
+
+``params`` (PARAM_FIELDS,) float64 per light: [1 perspective / 0 orthographic, constant bias,
+bias per unit depth (perspective texels grow with depth), radius (texels, informative), sigma_a
+(0: plain)]. ``taps`` (T, 2) float64 are the offsets already scaled to texels
+(``pcf_taps(T) * radius``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+#: numba options. Kernels run without reference counting (``_nrt=False``: they allocate nothing, every
+#: buffer comes from the wrapper) and the small helpers of their inner loops are inlined into them
+#: (a call passing arrays costs ~100 ns in numba: every array travels as an exploded struct and is
+#: reference counted). Division by zero gives inf/nan as in numpy, not an exception.
+INLINE = {"cache": True, "error_model": "numpy", "inline": "always"}
+CALL = {"cache": True, "error_model": "numpy", "_nrt": False}
+KERNEL = {"cache": True, "parallel": True, "error_model": "numpy", "_nrt": False}
+
+PARAM_FIELDS = 5
+P_PERSP, P_BIAS0, P_BIAS1, P_RADIUS, P_SIGMA = range(PARAM_FIELDS)
+
+#: Golden angle (radians) of the Vogel disk.
+GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))
+
+
+def pcf_taps(taps: int) -> np.ndarray:
+    """(taps, 2) float64 offsets in units of the PCF radius: a Vogel (golden-angle) disk.
+
+    Tap 0 is the centre, so one tap is a plain shadow test; the others fill the unit disk evenly
+    at radius sqrt(i / (taps - 1)). Deterministic: the same count gives the same pattern.
+    """
+    taps = int(taps)
+    if not 1 <= taps <= 36:
+        raise ValueError(f"PCF taps must be 1..36, got {taps}")
+    out = np.zeros((taps, 2))
+    for i in range(1, taps):
+        radius = math.sqrt(i / (taps - 1))
+        angle = i * GOLDEN_ANGLE
+        out[i] = radius * math.cos(angle), radius * math.sin(angle)
+    return out
+
+
+@njit(**INLINE)
+def pcf_visibility(smap, clip, depth_row, params, taps, px, py, pz):
+    """Visibility in [0, 1] of world point p from one light (see the module docstring)."""
+    res = smap.shape[0]
+    cx = clip[0, 0] * px + clip[0, 1] * py + clip[0, 2] * pz + clip[0, 3]
+    cy = clip[1, 0] * px + clip[1, 1] * py + clip[1, 2] * pz + clip[1, 3]
+    cw = clip[3, 0] * px + clip[3, 1] * py + clip[3, 2] * pz + clip[3, 3]
+    occluded = 0.0
+    ntaps = taps.shape[0]
+    if cw > 0.0:
+        depth = -(depth_row[0] * px + depth_row[1] * py + depth_row[2] * pz + depth_row[3])
+        u = (cx / cw + 1.0) * 0.5 * res
+        v = (1.0 - cy / cw) * 0.5 * res
+        limit = depth - (params[P_BIAS0] + params[P_BIAS1] * depth)
+        sigma = params[P_SIGMA]
+        for k in range(ntaps):
+            fu = u + taps[k, 0]
+            fv = v + taps[k, 1]
+            if fu < 0.0 or fv < 0.0 or fu >= res or fv >= res:
+                continue
+            # d = depth - bias - z_occ: how far behind the first occluder
+            d = limit - smap[int(fv), int(fu)]
+            if d > 0.0:
+                occluded += 1.0 if sigma <= 0.0 else 1.0 - math.exp(-sigma * d)
+    return 1.0 - occluded / ntaps
+
+
+@njit(**KERNEL)
+def vertex_visibility_kernel(points, smap, clip, depth_row, params, taps, slot, out):
+    """out[:, slot] = visibility of every point (S, 3) from one light. Parallel over points."""
+    for i in prange(points.shape[0]):
+        out[i, slot] = pcf_visibility(
+            smap, clip, depth_row, params, taps, points[i, 0], points[i, 1], points[i, 2]
+        )
+
+
+@njit(**KERNEL)
+def points_visibility_kernel(points, smap, clip, depth_row, params, taps, out):
+    """(N,) visibility of points (N, 3) from one light (for tests and tools)."""
+    for i in prange(points.shape[0]):
+        out[i] = pcf_visibility(smap, clip, depth_row, params, taps, points[i, 0], points[i, 1], points[i, 2])

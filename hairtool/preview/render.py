@@ -1,0 +1,901 @@
+"""Preview render orchestration: scene -> plan -> passes -> framebuffer -> image.
+
+:func:`preview` is the whole command (USD in, image out, JSON-able report back); :func:`render` is
+the pure stage (a :class:`~hairtool.preview.scene.PreviewScene` in, a :class:`Framebuffer` out);
+:func:`hair_prims` tessellates curves into the flat arrays the kernels read. The kernels live in
+:mod:`hairtool.kernels.raster_hair`, :mod:`hairtool.kernels.shade` and
+:mod:`hairtool.kernels.shadow`; see docs/preview.md.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+from numba import config as numba_config
+from numba import get_num_threads, parallel_chunksize
+
+from hairtool.curves import Basis, Curves
+from hairtool.kernels import raster_hair as _raster
+from hairtool.kernels import shade as _shade
+from hairtool.kernels import shadow as _shadow
+from hairtool.preview.plan import Plan, plan_render
+from hairtool.preview.scene import (
+    APERTURE_UNIT,
+    Camera,
+    HairPrims,
+    Light,
+    Mesh,
+    PreviewScene,
+    PreviewSettings,
+    empty_hair,
+    look_at,
+    segments_of,
+)
+
+#: Default hair diameter where no widths are authored: 0.08 mm (a typical human hair), in metres.
+DEFAULT_WIDTH_METERS = 0.08e-3
+
+#: Chunks of segments (per thread) the binning passes split the work into.
+_CHUNKS_PER_THREAD = 16
+
+
+# ----------------------------------------------------------------------------------------------------
+# timing
+
+
+class _Timer:
+    def __init__(self) -> None:
+        self.records: list[tuple[str, float]] = []
+
+    @contextlib.contextmanager
+    def __call__(self, name: str) -> Iterator[None]:
+        start = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.records.append((name, time.perf_counter() - start))
+
+
+# ----------------------------------------------------------------------------------------------------
+# hair primitives
+
+
+def hair_prims(
+    parts: Sequence[Curves],
+    settings: PreviewSettings = PreviewSettings(),
+    *,
+    meters_per_unit: float = 0.01,
+    source: Sequence[str] = (),
+    lod: int = -1,
+    spatial_order: bool = True,
+) -> HairPrims:
+    """Tessellate curves into :class:`HairPrims`.
+
+    Each part is one :class:`~hairtool.curves.Curves` (one USD prim, as the reader normalized it:
+    nonperiodic, pinned ends already repeated). Linear curves are kept as they are, with central
+    chord tangents; every other basis is evaluated with ``settings.samples_per_span`` segments per
+    span, tangents from the derivative. Widths, ``displayColor`` and ``displayOpacity`` of vertex
+    interpolation are evaluated with the curve's own basis; constant and uniform ones stay per
+    strand. Missing widths are ``settings.default_width`` (0: 0.08 mm in stage units), missing colour
+    and opacity ``settings.hair_color`` / ``settings.hair_opacity``. ``hairtool:childId`` (where
+    authored) is each strand's stable id, else its index. With ``spatial_order`` the strands are
+    reordered by :func:`spatially_ordered` (faster rendering; same picture up to depth ties).
+    """
+    from hairtool import geometry
+
+    default_width = settings.default_width or DEFAULT_WIDTH_METERS / meters_per_unit
+    pieces = []
+    first_id = 0
+    for curves in parts:
+        if curves.num_curves == 0:
+            continue
+        linear = np.asarray(curves.basis) == Basis.LINEAR
+        groups = [np.flatnonzero(~linear), np.flatnonzero(linear)]
+        for idx in groups:
+            if not len(idx):
+                continue
+            sub = curves if len(idx) == curves.num_curves else curves.select(idx)
+            pieces.append(_tessellate_part(sub, bool(linear[idx[0]]), settings, default_width, geometry))
+            ids = _strand_ids(sub)
+            pieces[-1]["strand_ids"] = (ids if ids is not None else idx.astype(np.int64)) + (
+                0 if ids is not None else first_id
+            )
+        first_id += curves.num_curves
+    if not pieces:
+        return replace(empty_hair(), source=tuple(source), lod=lod)
+    counts = np.concatenate([p["counts"] for p in pieces])
+    offsets = np.zeros(len(counts) + 1, dtype=np.int64)
+    np.cumsum(counts, out=offsets[1:])
+    per_vertex_color = any(p["colors"].shape[0] != len(p["counts"]) for p in pieces)
+    per_vertex_opacity = any(p["opacity"].shape[0] != len(p["counts"]) for p in pieces)
+
+    def gather(key: str, per_vertex: bool) -> np.ndarray:
+        chunks = []
+        for p in pieces:
+            values = p[key]
+            if per_vertex and values.shape[0] == len(p["counts"]):
+                values = np.repeat(values, p["counts"], axis=0)
+            chunks.append(values)
+        return np.ascontiguousarray(np.concatenate(chunks), dtype=np.float32)
+
+    start, curve, last = segments_of(offsets)
+    hair = HairPrims(
+        points=np.ascontiguousarray(np.concatenate([p["points"] for p in pieces]), dtype=np.float32),
+        tangents=np.ascontiguousarray(np.concatenate([p["tangents"] for p in pieces]), dtype=np.float32),
+        widths=np.ascontiguousarray(np.concatenate([p["widths"] for p in pieces]), dtype=np.float32),
+        offsets=offsets,
+        colors=gather("colors", per_vertex_color),
+        opacity=gather("opacity", per_vertex_opacity),
+        strand_ids=np.concatenate([p["strand_ids"] for p in pieces]).astype(np.int64),
+        segment_start=start,
+        segment_curve=curve,
+        segment_last=last,
+        source=tuple(source),
+        lod=lod,
+    )
+    return spatially_ordered(hair) if spatial_order else hair
+
+
+def _spread_bits(v: np.ndarray) -> np.ndarray:
+    """10-bit integers -> their bits at every third position (for a 30-bit Morton code)."""
+    v = v.astype(np.uint64) & np.uint64(0x3FF)
+    v = (v | (v << np.uint64(16))) & np.uint64(0x030000FF)
+    v = (v | (v << np.uint64(8))) & np.uint64(0x0300F00F)
+    v = (v | (v << np.uint64(4))) & np.uint64(0x030C30C3)
+    return (v | (v << np.uint64(2))) & np.uint64(0x09249249)
+
+
+def spatially_ordered(hair: HairPrims) -> HairPrims:
+    """The same strands reordered by the Morton code of each strand's middle vertex.
+
+    Strands that are close in space then sit close in memory, so a screen tile's segments share
+    cache lines (the rasterizer is bound by memory latency otherwise). Strand ids (the jitter seeds)
+    travel with their strands, so the picture does not depend on the input order beyond ties in depth.
+    """
+    counts = np.diff(hair.offsets)
+    if hair.num_strands < 2 or not len(hair.points):
+        return hair
+    mid = hair.points[hair.offsets[:-1] + counts // 2].astype(np.float64)
+    lo, hi = mid.min(axis=0), mid.max(axis=0)
+    q = np.clip((mid - lo) / np.maximum(hi - lo, 1e-30) * 1023.0, 0, 1023).astype(np.uint64)
+    code = (
+        _spread_bits(q[:, 0])
+        | (_spread_bits(q[:, 1]) << np.uint64(1))
+        | (_spread_bits(q[:, 2]) << np.uint64(2))
+    )
+    order = np.argsort(code, kind="stable")
+    if np.array_equal(order, np.arange(len(order))):
+        return hair
+    new_counts = counts[order]
+    offsets = np.zeros(len(order) + 1, dtype=np.int64)
+    np.cumsum(new_counts, out=offsets[1:])
+    strand = np.repeat(np.arange(len(order)), new_counts)
+    vertex = hair.offsets[order][strand] + (np.arange(int(offsets[-1])) - offsets[strand])
+
+    def per(values: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(values[order] if len(values) == hair.num_strands else values[vertex])
+
+    start, curve, last = segments_of(offsets)
+    return replace(
+        hair,
+        points=np.ascontiguousarray(hair.points[vertex]),
+        tangents=np.ascontiguousarray(hair.tangents[vertex]),
+        widths=np.ascontiguousarray(hair.widths[vertex]),
+        offsets=offsets,
+        colors=per(hair.colors),
+        opacity=per(hair.opacity),
+        strand_ids=np.ascontiguousarray(hair.strand_ids[order]),
+        segment_start=start,
+        segment_curve=curve,
+        segment_last=last,
+    )
+
+
+def _strand_ids(curves: Curves) -> np.ndarray | None:
+    pv = curves.primvars.get("hairtool:childId")
+    if pv is None or pv.interpolation != "uniform" or len(pv.values) != curves.num_curves:
+        return None
+    return np.asarray(pv.values, dtype=np.int64).reshape(-1)
+
+
+def _primvar_rows(curves: Curves, name: str, width: int, default) -> tuple[np.ndarray, str]:
+    """(rows, interpolation): (C, width) per strand, or (P, width) per control point."""
+    pv = curves.primvars.get(name)
+    if pv is not None and len(pv.values):
+        values = np.asarray(pv.values, dtype=np.float32).reshape(len(pv.values), -1)
+        if values.shape[1] >= width:
+            values = values[:, :width]
+            if pv.interpolation == "vertex" and len(values) == curves.num_points:
+                return values, "vertex"
+            if pv.interpolation == "uniform" and len(values) == curves.num_curves:
+                return values, "uniform"
+            if pv.interpolation == "constant":
+                return np.repeat(values[:1], curves.num_curves, axis=0), "uniform"
+    return np.tile(np.asarray(default, dtype=np.float32).reshape(1, width), (curves.num_curves, 1)), "uniform"
+
+
+def _tessellate_part(curves: Curves, linear: bool, settings: PreviewSettings, default_width, geometry):
+    colors, color_interp = _primvar_rows(curves, "displayColor", 3, settings.hair_color)
+    opacity, opacity_interp = _primvar_rows(curves, "displayOpacity", 1, [settings.hair_opacity])
+    widths = curves.widths if curves.widths is not None else np.full(curves.num_points, default_width)
+    widths = np.nan_to_num(np.asarray(widths, dtype=np.float32), nan=0.0)
+    points = np.asarray(curves.points, dtype=np.float32)
+    if linear:
+        tangents = geometry.polyline_tangents(points, curves.counts)
+        out = {
+            "points": points,
+            "tangents": tangents,
+            "counts": np.asarray(curves.counts, dtype=np.int64),
+            "widths": widths,
+        }
+        vertex_color = colors if color_interp == "vertex" else None
+        vertex_opacity = opacity[:, 0] if opacity_interp == "vertex" else None
+    else:
+        k = settings.samples_per_span
+        tess = geometry.evaluate(curves, k, pin_ends=False, linear_as="linear")
+
+        def along(values: np.ndarray) -> np.ndarray:
+            """Evaluate per-control-point values (P, <=3) with the curves' basis."""
+            packed = np.zeros((curves.num_points, 3), dtype=np.float64)
+            packed[:, : values.shape[1]] = values
+            sub = Curves(points=packed, counts=curves.counts, basis=curves.basis)
+            return geometry.evaluate(sub, k, pin_ends=False, linear_as="linear", dtype=np.float64).points
+
+        scalars = np.stack([widths, np.zeros_like(widths)], axis=1)
+        if opacity_interp == "vertex":
+            scalars[:, 1] = opacity[:, 0]
+        evaluated = along(scalars)
+        out = {
+            "points": tess.points,
+            "tangents": tess.tangents,
+            "counts": tess.counts.astype(np.int64),
+            "widths": np.maximum(evaluated[:, 0], 0.0).astype(np.float32),
+        }
+        vertex_color = along(colors).astype(np.float32) if color_interp == "vertex" else None
+        vertex_opacity = evaluated[:, 1] if opacity_interp == "vertex" else None
+    out["colors"] = vertex_color if vertex_color is not None else colors
+    op = vertex_opacity if vertex_opacity is not None else opacity[:, 0]
+    out["opacity"] = np.clip(np.nan_to_num(op, nan=1.0), 0.0, 1.0).astype(np.float32)
+    return out
+
+
+# ----------------------------------------------------------------------------------------------------
+# views (the camera's and each light's)
+
+
+@dataclass(frozen=True, eq=False)
+class View:
+    """A camera prepared for the kernels: sample-space projection and packed parameters."""
+
+    camera: Camera
+    width: int  # samples
+    height: int  # samples
+    clip: np.ndarray  # (4, 4) clip_from_world
+    depth_row: np.ndarray  # (4,) row 2 of camera_from_world (depth = -row . p)
+    params: np.ndarray  # (VIEW_FIELDS,) float64
+
+    @property
+    def persp(self) -> bool:
+        return self.camera.projection == "perspective"
+
+    def eye(self) -> np.ndarray:
+        """(3,) the eye position (perspective) or the unit back axis (orthographic) for shading."""
+        if self.persp:
+            return self.camera.position
+        return -self.camera.forward
+
+
+def make_view(camera: Camera, width: int, height: int) -> View:
+    """The view of ``camera`` conformed to a width x height sample grid."""
+    cam = camera.conformed(width, height)
+    clip = np.ascontiguousarray(cam.clip_from_world(), dtype=np.float64)
+    depth_row = np.ascontiguousarray(cam.camera_from_world[2], dtype=np.float64)
+    params = np.zeros(_raster.VIEW_FIELDS)
+    params[_raster.V_WIDTH] = width
+    params[_raster.V_HEIGHT] = height
+    params[_raster.V_NEAR] = cam.near
+    params[_raster.V_FAR] = cam.far
+    params[_raster.V_PERSP] = 1.0 if cam.projection == "perspective" else 0.0
+    params[_raster.V_WSCALE] = abs(cam.clip_from_camera()[0, 0]) * width / 2.0
+    return View(cam, width, height, clip, depth_row, params)
+
+
+def light_camera(light: Light, lo: np.ndarray, hi: np.ndarray) -> Camera:
+    """The camera a light renders its shadow map with, fitted to the scene bounds lo..hi.
+
+    Distant: orthographic along the light's direction, square, just covering the bounding sphere.
+    Sphere: perspective from the light's centre toward the bounds' centre, its field of view just
+    covering the bounding sphere (at most 150 degrees, where the light sits inside the bounds).
+    """
+    lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+    if not (np.isfinite(lo).all() and np.isfinite(hi).all()) or (hi < lo).any():
+        lo, hi = np.full(3, -0.5), np.full(3, 0.5)
+    centre = 0.5 * (lo + hi)
+    radius = max(0.5 * float(np.linalg.norm(hi - lo)), 1e-9)
+    radius *= 1.01
+    if light.kind == "distant":
+        d = np.asarray(light.direction, dtype=np.float64)
+        d /= max(np.linalg.norm(d), 1e-300)
+        up = np.array([0.0, 1.0, 0.0]) if abs(d[1]) < 0.9 else np.array([1.0, 0.0, 0.0])
+        aperture = 2.0 * radius / APERTURE_UNIT
+        return Camera(
+            world_from_camera=look_at(centre - 2.0 * radius * d, centre, up),
+            horizontal_aperture=aperture,
+            vertical_aperture=aperture,
+            near=0.5 * radius,
+            far=3.5 * radius,
+            projection="orthographic",
+            path=light.path,
+        )
+    eye = np.asarray(light.position, dtype=np.float64)
+    to_centre = centre - eye
+    dist = float(np.linalg.norm(to_centre))
+    if dist < 1e-9 * radius:
+        to_centre, dist = np.array([0.0, -1.0, 0.0]), 1e-9 * radius
+    half = math.asin(min(1.0, radius / dist)) if dist > radius else math.radians(75.0)
+    half = min(half, math.radians(75.0))
+    direction = to_centre / dist
+    up = np.array([0.0, 1.0, 0.0]) if abs(direction[1]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    focal = 50.0
+    aperture = 2.0 * focal * math.tan(half)
+    near = max(dist - radius, 1e-4 * (dist + radius))
+    return Camera(
+        world_from_camera=look_at(eye, eye + direction, up),
+        focal_length=focal,
+        horizontal_aperture=aperture,
+        vertical_aperture=aperture,
+        near=near,
+        far=dist + radius,
+        projection="perspective",
+        path=light.path,
+    )
+
+
+def shadow_params(view: View, settings: PreviewSettings, sigma_a: float) -> np.ndarray:
+    """(PARAM_FIELDS,) float64 lookup parameters of one shadow map rendered with ``view``."""
+    cam = view.camera
+    params = np.zeros(_shadow.PARAM_FIELDS)
+    if cam.projection == "orthographic":
+        texel = cam.horizontal_aperture * APERTURE_UNIT / view.width
+        params[_shadow.P_BIAS0] = settings.shadow_bias * texel
+    else:
+        params[_shadow.P_PERSP] = 1.0
+        params[_shadow.P_BIAS1] = (
+            settings.shadow_bias * cam.horizontal_aperture / cam.focal_length / view.width
+        )
+    params[_shadow.P_RADIUS] = settings.shadow_radius if settings.shadow_taps > 1 else 0.0
+    params[_shadow.P_SIGMA] = sigma_a
+    return params
+
+
+# ----------------------------------------------------------------------------------------------------
+# kernels' wrappers
+
+
+def project_hair(hair: HairPrims, view: View, out: np.ndarray | None = None) -> np.ndarray:
+    """(S, 4) float32 sample x, sample y, view depth, width in samples of every hair vertex."""
+    if out is None or out.shape != (hair.num_vertices, 4):
+        out = np.empty((hair.num_vertices, 4), dtype=np.float32)
+    if hair.num_vertices:
+        _raster.project_vertices_kernel(hair.points, hair.widths, view.clip, view.depth_row, view.params, out)
+    return out
+
+
+def _chunks(total: int) -> np.ndarray:
+    nch = max(1, min(total, _CHUNKS_PER_THREAD * get_num_threads()))
+    return np.linspace(0, total, nch + 1).round().astype(np.int64)
+
+
+def _lists(counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(tile offsets (NT+1,), cursor (NCH, NT)) from per-chunk counts (NCH, NT)."""
+    totals = counts.sum(axis=0, dtype=np.int64)
+    offsets = np.zeros(counts.shape[1] + 1, dtype=np.int64)
+    np.cumsum(totals, out=offsets[1:])
+    cursor = offsets[:-1][None, :] + (np.cumsum(counts, axis=0, dtype=np.int64) - counts)
+    return offsets, np.ascontiguousarray(cursor)
+
+
+#: Consecutive segments of one strand binned together (one tile-list entry per run, not per segment).
+RUN_SEGMENTS = 8
+
+
+def segment_runs(hair: HairPrims) -> np.ndarray:
+    """(R, 3) int64 [first segment, its first vertex, segments]: each strand's segments in runs of
+    ``RUN_SEGMENTS`` (the unit of binning: one tile-list entry per run)."""
+    nseg = np.maximum(np.diff(hair.offsets) - 1, 0)
+    runs = -(-nseg // RUN_SEGMENTS)
+    strand = np.repeat(np.arange(len(nseg)), runs)
+    run_offsets = np.zeros(len(nseg) + 1, dtype=np.int64)
+    np.cumsum(runs, out=run_offsets[1:])
+    seg_offsets = np.zeros(len(nseg) + 1, dtype=np.int64)
+    np.cumsum(nseg, out=seg_offsets[1:])
+    local = np.arange(int(run_offsets[-1]), dtype=np.int64) - run_offsets[strand]
+    out = np.empty((len(strand), 3), dtype=np.int64)
+    out[:, 0] = seg_offsets[strand] + local * RUN_SEGMENTS
+    out[:, 1] = out[:, 0] + strand  # a strand's segment j starts at its vertex j
+    out[:, 2] = np.minimum(RUN_SEGMENTS, seg_offsets[strand + 1] - out[:, 0])
+    return out
+
+
+def bin_segments(hair: HairPrims, runs, screen: np.ndarray, view: View, tile_samples: int, analytic: bool):
+    """(tile offsets (NT+1,) int64, run ids (E,) int32): the segment runs touching each tile."""
+    ntx = -(-view.width // tile_samples)
+    nty = -(-view.height // tile_samples)
+    bounds = _chunks(len(runs))
+    counts = np.zeros((len(bounds) - 1, ntx * nty), dtype=np.int64)
+    dummy = np.zeros(0, dtype=np.int32)
+    args = (
+        bounds, runs, screen, hair.points, hair.widths, view.clip, view.depth_row, view.params, analytic,
+        tile_samples, ntx, nty,
+    )  # fmt: skip
+    if len(runs):
+        _raster.bin_runs_kernel(*args, False, counts, counts, dummy)
+    offsets, cursor = _lists(counts)
+    items = np.empty(int(offsets[-1]), dtype=np.int32)
+    if len(items):
+        _raster.bin_runs_kernel(*args, True, counts, cursor, items)
+    return offsets, items
+
+
+def bin_triangles(tri_screen: np.ndarray, view: View, tile_samples: int):
+    ntx = -(-view.width // tile_samples)
+    nty = -(-view.height // tile_samples)
+    bounds = _chunks(len(tri_screen))
+    counts = np.zeros((len(bounds) - 1, ntx * nty), dtype=np.int64)
+    dummy = np.zeros(0, dtype=np.int32)
+    if len(tri_screen):
+        _raster.bin_triangles_kernel(
+            bounds, tri_screen, view.params, tile_samples, ntx, nty, False, counts, counts, dummy
+        )
+    offsets, cursor = _lists(counts)
+    items = np.empty(int(offsets[-1]), dtype=np.int32)
+    if len(items):
+        _raster.bin_triangles_kernel(
+            bounds, tri_screen, view.params, tile_samples, ntx, nty, True, counts, cursor, items
+        )
+    return offsets, items
+
+
+def _max_threads() -> int:
+    """Rows of per-thread scratch: numba's thread ids run up to NUMBA_NUM_THREADS - 1."""
+    return max(int(numba_config.NUMBA_NUM_THREADS), get_num_threads())
+
+
+def tile_scratch(tile: int, n: int, k: int, kbuffer: bool, num_lights: int) -> tuple[np.ndarray, ...]:
+    """Per-thread scratch of :func:`hairtool.kernels.raster_hair.raster_tiles_kernel`, in its order."""
+    t = _max_threads()
+    ns = (tile * n) ** 2
+    nk = ns if kbuffer else 0
+    kcap = k if kbuffer else 1
+    f32, i32 = np.float32, np.int32
+    return (
+        np.empty((t, ns), f32),  # mesh depth
+        np.empty((t, ns), i32),  # mesh triangle
+        np.empty((t, ns), f32),  # barycentric 1
+        np.empty((t, ns), f32),  # barycentric 2
+        np.empty((t, ns * kcap), f32),  # fragment depth
+        np.empty((t, nk * kcap), f32),  # fragment alpha
+        np.empty((t, ns * kcap), i32),  # fragment segment
+        np.empty((t, ns * kcap), f32),  # fragment parameter
+        np.empty((t, nk), i32),  # fragments kept
+        np.empty((t, nk, 3), f32),  # tail colour sum
+        np.empty((t, nk), f32),  # tail alpha sum
+        np.empty((t, nk), f32),  # tail transmittance
+        np.ones((t, max(num_lights, 1))),  # visibility per light
+        np.stack([np.arange(tile * n) // n, np.arange(tile * n) % n]).astype(np.int64),  # sample -> pixel
+    )
+
+
+#: Tiles a thread takes at a time (dynamic scheduling: dense and empty tiles even out).
+TILE_CHUNK = 2
+
+
+def tile_order(num_tiles: int) -> np.ndarray:
+    """The order tiles are handed out in: row-major, so neighbouring tiles (sharing segment data in
+    cache) run close in time; the kernels run with ``numba.parallel_chunksize(TILE_CHUNK)``."""
+    return np.arange(num_tiles, dtype=np.int64)
+
+
+def clip_triangles(mesh: Mesh, view: View) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Triangles of ``mesh`` cut at the view's near plane and projected.
+
+    Returns (tri_screen (F', 3, 3) float64 sample x, y, depth; corners, normals, colors (F', 3, 3)
+    float32): a triangle with one corner behind the near plane becomes two, with two behind one,
+    with three behind none; corner attributes are interpolated at the cuts.
+    """
+    corners = mesh.corners.astype(np.float64)
+    attrs = np.concatenate([corners, mesh.normals, mesh.colors], axis=2)  # (F, 3, 9)
+    near = view.params[_raster.V_NEAR]
+    depth = -(corners @ view.depth_row[:3] + view.depth_row[3])
+    inside = depth >= near
+    n_in = inside.sum(axis=1)
+    keep = [attrs[n_in == 3]]
+    for f in np.flatnonzero((n_in > 0) & (n_in < 3)):
+        poly = []
+        for i in range(3):
+            j = (i + 1) % 3
+            if inside[f, i]:
+                poly.append(attrs[f, i])
+            if inside[f, i] != inside[f, j]:
+                s = (near - depth[f, i]) / (depth[f, j] - depth[f, i])
+                poly.append(attrs[f, i] + s * (attrs[f, j] - attrs[f, i]))
+        for k in range(1, len(poly) - 1):
+            keep.append(np.stack([poly[0], poly[k], poly[k + 1]])[None])
+    tris = np.concatenate(keep) if keep else np.zeros((0, 3, 9))
+    pts = tris[:, :, :3].reshape(-1, 3)
+    homo = np.concatenate([pts, np.ones((len(pts), 1))], axis=1) @ view.clip.T
+    w = np.where(homo[:, 3] > 0, homo[:, 3], 1e-300)
+    screen = np.empty((len(pts), 3))
+    screen[:, 0] = (homo[:, 0] / w + 1.0) * 0.5 * view.width
+    screen[:, 1] = (1.0 - homo[:, 1] / w) * 0.5 * view.height
+    screen[:, 2] = np.maximum(-(pts @ view.depth_row[:3] + view.depth_row[3]), near)
+    normals = tris[:, :, 3:6]
+    length = np.linalg.norm(normals, axis=2, keepdims=True)
+    normals = np.where(length > 0, normals / np.where(length > 0, length, 1.0), 0.0)
+    as32 = lambda a: np.ascontiguousarray(a, dtype=np.float32)  # noqa: E731
+    return (
+        np.ascontiguousarray(screen.reshape(-1, 3, 3)),
+        as32(tris[:, :, :3]),
+        as32(normals),
+        as32(tris[:, :, 6:9]),
+    )
+
+
+def pack_lights(lights: Sequence[Light], slots: dict[int, int], exposure: float) -> np.ndarray:
+    """(L, LIGHT_FIELDS) float64 rows for the kernels (see :mod:`hairtool.kernels.shade`)."""
+    out = np.zeros((len(lights), _shade.LIGHT_FIELDS))
+    gain = 2.0**exposure
+    for i, light in enumerate(lights):
+        row = out[i]
+        if light.kind == "distant":
+            row[_shade.L_KIND] = _shade.DISTANT
+            d = -np.asarray(light.direction, dtype=np.float64)
+            row[_shade.L_X : _shade.L_Z + 1] = d / max(np.linalg.norm(d), 1e-300)
+        else:
+            row[_shade.L_KIND] = _shade.SPHERE
+            row[_shade.L_X : _shade.L_Z + 1] = light.position
+            row[_shade.L_RADIUS2] = float(light.radius) ** 2
+        row[_shade.L_R : _shade.L_B + 1] = np.asarray(light.color, dtype=np.float64) * light.intensity * gain
+        row[_shade.L_SLOT] = slots.get(i, -1)
+    return out
+
+
+def pack_material(settings: PreviewSettings) -> np.ndarray:
+    m = np.zeros(_shade.MATERIAL_FIELDS)
+    m[_shade.M_DIFFUSE] = settings.diffuse
+    m[_shade.M_AMBIENT] = settings.ambient
+    m[_shade.M_P1] = settings.primary_exponent
+    m[_shade.M_K1] = settings.primary_strength
+    m[_shade.M_C1R : _shade.M_C1B + 1] = settings.primary_color
+    m[_shade.M_P2] = settings.secondary_exponent
+    m[_shade.M_K2] = settings.secondary_strength
+    m[_shade.M_T2R : _shade.M_T2B + 1] = settings.secondary_tint
+    m[_shade.M_SHIFT1] = math.radians(settings.primary_shift)
+    m[_shade.M_SHIFT2] = math.radians(settings.secondary_shift)
+    return m
+
+
+def shading_terms(tangents, to_light, to_eye, *, primary_shift=0.0, secondary_shift=0.0, p1=80.0, p2=20.0):
+    """(N, 3) float64 Kajiya-Kay diffuse, primary and secondary terms of rows of unit T, L, V.
+
+    Shifts in degrees (primary toward the tip, secondary toward the root). Inputs are used as given
+    (not renormalized), so a test can feed slightly non-unit vectors.
+    """
+    t, lv, v = (
+        np.ascontiguousarray(np.asarray(a, dtype=np.float64).reshape(-1, 3))
+        for a in (tangents, to_light, to_eye)
+    )
+    out = np.empty((len(t), 3))
+    b1, b2 = math.radians(primary_shift), -math.radians(secondary_shift)
+    _shade.terms_kernel(t, lv, v, b1, b2, float(p1), float(p2), out)
+    return out
+
+
+# ----------------------------------------------------------------------------------------------------
+# the render
+
+
+@dataclass(frozen=True, eq=False)
+class Framebuffer:
+    """The result of :func:`render`.
+
+    Attributes:
+        rgba: (H, W, 4) float32 linear RGB premultiplied by A; A is the coverage.
+        depth: (H, W) float32 nearest view depth (scene units), +inf where nothing was drawn.
+        plan: the plan that ran.
+        timings: (pass name, seconds) in the order they ran.
+        counts: numbers worth reporting (strands, segments, triangles, fragments binned...).
+        camera: the camera used (conformed to the image).
+        shadow_maps: {light index: (R, R) float32 nearest light-view depth}.
+    """
+
+    rgba: np.ndarray
+    depth: np.ndarray
+    plan: Plan
+    timings: list[tuple[str, float]] = field(default_factory=list)
+    counts: dict = field(default_factory=dict)
+    camera: Camera | None = None
+    shadow_maps: dict = field(default_factory=dict)
+
+    def over(self, background) -> np.ndarray:
+        """(H, W, 3) float32 colour composited over a constant linear ``background``."""
+        bg = np.asarray(background, dtype=np.float32).reshape(1, 1, 3)
+        return self.rgba[:, :, :3] + (1.0 - self.rgba[:, :, 3:4]) * bg
+
+
+def render(
+    scene: PreviewScene, settings: PreviewSettings = PreviewSettings(), plan: Plan | None = None
+) -> Framebuffer:
+    """Render ``scene`` (pure: no files). The image size is ``scene.resolution``."""
+    settings = settings.validated()
+    plan = plan or plan_render(scene, settings)
+    timer = _Timer()
+    width, height = (int(v) for v in scene.resolution)
+    n = plan.samples
+    hair = scene.hair
+    lights = list(scene.lights)
+    lo, hi = scene.bounds()
+    counts = {
+        "strands": hair.num_strands,
+        "vertices": hair.num_vertices,
+        "segments": hair.num_segments,
+        "triangles": scene.mesh.num_triangles,
+        "lights": len(lights),
+        "threads": get_num_threads(),
+    }
+    unit_taps = _shadow.pcf_taps(settings.shadow_taps)
+    slots = {light: slot for slot, light in enumerate(plan.shadow_lights)}
+    num_slots = len(plan.shadow_lights)
+    smaps = np.full((max(num_slots, 1), 1, 1), np.inf, dtype=np.float32)
+    light_clip = np.zeros((max(num_slots, 1), 4, 4))
+    light_depth_row = np.zeros((max(num_slots, 1), 4))
+    light_params = np.zeros((max(num_slots, 1), _shadow.PARAM_FIELDS))
+    taps = np.zeros((max(num_slots, 1), len(unit_taps), 2))
+    runs = segment_runs(hair)
+    vertex_vis = np.ones(
+        (hair.num_vertices if plan.shadow_eval == "vertex" else 0, max(num_slots, 1)), np.float32
+    )
+    bias = np.zeros(0, dtype=np.float32)
+    screen = None
+    shadow_maps = {}
+
+    main_view = make_view(scene.camera, width * n, height * n)
+    for p in plan.passes:
+        name = p.name
+        with timer(name):
+            if name == "project_hair":
+                screen = project_hair(hair, main_view)
+            elif name == "strand_jitter":
+                bias = np.empty(hair.num_strands, dtype=np.float32)
+                _shade.strand_bias_kernel(
+                    hair.strand_ids, settings.seed, math.radians(settings.jitter_strand), bias
+                )
+            elif name.startswith("shadow_map:"):
+                i = int(name.split(":")[1])
+                slot = slots[i]
+                res = settings.shadow_resolution
+                lview = make_view(light_camera(lights[i], lo, hi), res, res)
+                smap = render_shadow_map(hair, scene.mesh, lview, settings.tile_size, runs)
+                if smaps.shape[1:] != (res, res):
+                    smaps = np.full((num_slots, res, res), np.inf, dtype=np.float32)
+                smaps[slot] = smap
+                shadow_maps[i] = smap
+                light_clip[slot] = lview.clip
+                light_depth_row[slot] = lview.depth_row
+                light_params[slot] = shadow_params(lview, settings, plan.absorption)
+                taps[slot] = unit_taps * light_params[slot, _shadow.P_RADIUS]
+            elif name.startswith("shadow_vertices:"):
+                slot = slots[int(name.split(":")[1])]
+                _shadow.vertex_visibility_kernel(
+                    hair.points, smaps[slot], light_clip[slot], light_depth_row[slot], light_params[slot], taps[slot],
+                    slot, vertex_vis,
+                )  # fmt: skip
+            elif name == "vertex_shading":
+                vertex_rgb = np.empty((hair.num_vertices, 3), dtype=np.float32)
+                lights_packed = pack_lights(lights, slots, settings.exposure)
+                _shade.vertex_colors_kernel(
+                    hair.points, hair.tangents, hair.offsets, hair.colors, hair.colors.shape[0] != hair.num_strands,
+                    vertex_vis if plan.shadow_eval == "vertex" else _vertex_vis_pixel(hair, smaps, light_clip,
+                    light_depth_row, light_params, taps, num_slots), bias, main_view.eye(), main_view.persp,
+                    lights_packed, pack_material(settings), np.ones((_max_threads(), max(len(lights), 1))), vertex_rgb,
+                )  # fmt: skip
+            elif name == "bin":
+                ts = settings.tile_size * n
+                if screen is None:
+                    screen = np.zeros((0, 4), dtype=np.float32)
+                hair_offsets, hair_items = bin_segments(
+                    hair, runs, screen, main_view, ts, plan.blending == "kbuffer"
+                )
+                tri_screen, tri_corners, tri_normals, tri_colors = clip_triangles(scene.mesh, main_view)
+                mesh_offsets, mesh_items = bin_triangles(tri_screen, main_view, ts)
+                counts["tile_segment_entries"] = len(hair_items)
+            elif name == "raster":
+                rgba = np.zeros((height, width, 4), dtype=np.float32)
+                depth = np.full((height, width), np.inf, dtype=np.float32)
+                ntiles = (-(-width // settings.tile_size)) * (-(-height // settings.tile_size))
+                if "bin" not in plan.names:
+                    hair_offsets = mesh_offsets = np.zeros(ntiles + 1, dtype=np.int64)
+                    hair_items = mesh_items = np.zeros(0, dtype=np.int32)
+                    screen = np.zeros((0, 4), dtype=np.float32)
+                    tri_screen = np.zeros((0, 3, 3))
+                    tri_corners = tri_normals = tri_colors = np.zeros((0, 3, 3), dtype=np.float32)
+                if "vertex_shading" not in plan.names:
+                    vertex_rgb = np.zeros((0, 3), dtype=np.float32)
+                mode = _raster.MODE_KBUFFER if plan.blending == "kbuffer" else _raster.MODE_ALPHA_TO_COVERAGE
+                with parallel_chunksize(TILE_CHUNK):
+                    _raster.raster_tiles_kernel(
+                        mode, n, settings.kbuffer_size, settings.tile_size, tile_order(ntiles), runs,
+                        hair.segment_start, hair.segment_curve, hair.segment_last, screen, hair.points, hair.widths,
+                        hair.tangents, hair.colors, hair.colors.shape[0] != hair.num_strands, hair.opacity,
+                        hair.opacity.shape[0] != hair.num_strands, hair.strand_ids, main_view.clip,
+                        main_view.depth_row, main_view.params, hair_offsets, hair_items,
+                        tri_screen, tri_corners, tri_normals, tri_colors, mesh_offsets, mesh_items,
+                        vertex_vis, plan.shadow_eval == "pixel", vertex_rgb, bias,
+                        math.radians(settings.jitter_pixel) if plan.pixel_noise else 0.0, settings.seed,
+                        main_view.eye(), pack_lights(lights, slots, settings.exposure), pack_material(settings),
+                        smaps, light_clip, light_depth_row, light_params, taps,
+                        *tile_scratch(settings.tile_size, n, settings.kbuffer_size, plan.blending == "kbuffer", len(lights)),
+                        rgba, depth,
+                    )  # fmt: skip
+            else:  # a pass the plan knows and this function does not: a programming error
+                raise AssertionError(f"unknown pass {name!r}")
+    return Framebuffer(
+        rgba=rgba,
+        depth=depth,
+        plan=plan,
+        timings=timer.records,
+        counts=counts,
+        camera=main_view.camera,
+        shadow_maps=shadow_maps,
+    )
+
+
+def _vertex_vis_pixel(hair, smaps, light_clip, light_depth_row, light_params, taps, num_slots) -> np.ndarray:
+    """Per-vertex visibility for the k-buffer tail when shadows are otherwise looked up per pixel."""
+    out = np.ones((hair.num_vertices, max(num_slots, 1)), dtype=np.float32)
+    for slot in range(num_slots):
+        _shadow.vertex_visibility_kernel(
+            hair.points,
+            smaps[slot],
+            light_clip[slot],
+            light_depth_row[slot],
+            light_params[slot],
+            taps[slot],
+            slot,
+            out,
+        )
+    return out
+
+
+def render_shadow_map(hair: HairPrims, mesh: Mesh, view: View, tile: int, runs=None) -> np.ndarray:
+    """(R, R) float32 nearest light-view depth of hair and meshes seen from ``view`` (+inf: empty)."""
+    runs = runs if runs is not None else segment_runs(hair)
+    screen = project_hair(hair, view)
+    hair_offsets, hair_items = bin_segments(hair, runs, screen, view, tile, False)
+    tri_screen, _, _, _ = clip_triangles(mesh, view)
+    mesh_offsets, mesh_items = bin_triangles(tri_screen, view, tile)
+    out = np.full((view.height, view.width), np.inf, dtype=np.float32)
+    ntiles = (-(-view.width // tile)) * (-(-view.height // tile))
+    scratch = [np.empty((_max_threads(), tile * tile), dt) for dt in (np.float32, np.int32, np.float32)]
+    with parallel_chunksize(TILE_CHUNK):
+        _raster.shadow_depth_tiles_kernel(
+            tile, tile_order(ntiles), runs, screen, hair.points, hair.widths, view.clip, view.depth_row,
+            view.params, hair_offsets, hair_items, tri_screen, mesh_offsets, mesh_items, *scratch, out,
+        )  # fmt: skip
+    return out
+
+
+# ----------------------------------------------------------------------------------------------------
+# the command
+
+
+def preview(
+    scene_path: str | os.PathLike,
+    output_path: str | os.PathLike,
+    *,
+    camera: str | None = None,
+    hair: str | None = None,
+    resolution: tuple[int, int] | None = None,
+    settings: PreviewSettings | None = None,
+) -> dict:
+    """Render a USD scene to an image; returns the JSON-able report.
+
+    Args:
+        scene_path: a USD stage (a bake output, or any stage with curves and meshes).
+        output_path: ``.png`` (sRGB 8-bit RGB over ``settings.background``) or ``.exr`` (linear
+            float RGBA, RGB premultiplied, A the coverage; with ``settings.depth_output`` also
+            ``<stem>_depth.exr``, the view depth, +inf where empty).
+        camera: a Camera prim path (default: the UsdRender.Settings camera, else the only camera,
+            else the automatic framing).
+        hair: a curves prim path (default: the final hair ``.../hair/lod*`` where present, else
+            every BasisCurves prim).
+        resolution: (width, height); default: UsdRender.Settings, else ``settings.resolution``.
+        settings: everything else (default: :class:`PreviewSettings` defaults).
+    """
+    from hairtool.errors import UsageError
+    from hairtool.image import write_image
+    from hairtool.usd.scene_io import read_scene
+
+    settings = (settings or PreviewSettings()).validated()
+    out = Path(output_path)
+    if out.suffix.lower() not in (".png", ".exr"):
+        raise UsageError(f"{out}: the preview writes .png or .exr images, not '{out.suffix}'")
+    timer = _Timer()
+    with timer("read_scene"):
+        scene, curves, info = read_scene(
+            scene_path, camera=camera, hair=hair, resolution=resolution, settings=settings
+        )
+    with timer("tessellate"):
+        scene = replace(
+            scene,
+            hair=hair_prims(
+                curves,
+                settings,
+                meters_per_unit=scene.meters_per_unit,
+                source=info.get("hair_prims", ()),
+                lod=info.get("lod", -1),
+            ),
+        )
+    scene = _with_defaults(scene)
+    with timer("plan"):
+        plan = plan_render(scene, settings)
+    start = time.perf_counter()
+    fb = render(scene, settings, plan)
+    render_seconds = time.perf_counter() - start
+    written = []
+    with timer("write"):
+        metadata = {"hairtool:camera": scene.camera.path or "automatic", "Software": "hairtool preview"}
+        if out.suffix.lower() == ".png":
+            write_image(out, fb.over(settings.background), metadata=metadata, srgb=True)
+        else:
+            write_image(out, fb.rgba, metadata=metadata)
+            if settings.depth_output:
+                depth_path = out.with_name(f"{out.stem}_depth.exr")
+                write_image(depth_path, fb.depth, metadata=metadata)
+                written.append(str(depth_path))
+        written.insert(0, str(out))
+    passes = [{"name": name, "seconds": round(seconds, 6)} for name, seconds in fb.timings]
+    detail = {p.name: p.detail for p in plan.passes}
+    for entry in passes:
+        entry.update(detail.get(entry["name"], {}))
+    return {
+        "ok": True,
+        "command": "preview",
+        "scene": os.fspath(scene_path),
+        "output": written,
+        "resolution": list(scene.resolution),
+        "samples": plan.samples,
+        "camera": fb.camera.to_json() if fb.camera else None,
+        "lights": [light.to_json() for light in scene.lights],
+        "hair": {
+            "prims": list(info.get("hair_prims", ())),
+            "lod": info.get("lod", -1),
+            **info.get("lod_info", {}),
+        },
+        "counts": fb.counts,
+        "plan": plan.to_json(),
+        "passes": passes,
+        "timings": {
+            **{name: round(seconds, 6) for name, seconds in timer.records},
+            "render": round(render_seconds, 6),
+        },
+        "notes": list(scene.notes),
+    }
+
+
+def _with_defaults(scene: PreviewScene) -> PreviewScene:
+    """The scene with its documented defaults: the default key light where it has no light."""
+    from hairtool.preview.scene import default_key_light
+
+    if scene.lights:
+        return scene
+    return replace(
+        scene, lights=(default_key_light(scene.camera),), notes=(*scene.notes, "no lights: default key light")
+    )
