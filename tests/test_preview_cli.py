@@ -29,13 +29,15 @@ def _names(report):
 
 
 def test_plan_runs_only_what_the_scene_needs(cli, baked, tmp_path):
-    full = _run(cli, baked, tmp_path / "a.png")
+    full = _run(cli, baked, tmp_path / "a.png", "--set", "hair_opacity=1.0")  # opaque hair
     assert "shadow_map" in _names(full) and "supersample" in full["plan"]["effects"]
-    assert not full["plan"]["translucent"]
+    assert not full["plan"]["translucent"] and "sorting" not in full["plan"]["effects"]
     lean = _run(
         cli,
         baked,
         tmp_path / "b.png",
+        "--set",
+        "hair_opacity=1.0",
         "--samples",
         "1",
         "--set",
