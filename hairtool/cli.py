@@ -458,12 +458,15 @@ def bench(groom, out_dir, children, quick, stages, as_json, quiet):
     groom = groom or os.path.join(
         os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "sample_assets", "sample_groom.usda"
     )
+    import tempfile
+
     os.makedirs(out_dir, exist_ok=True)
-    baked = os.path.join(out_dir, "bench_baked.usdc")
-    with stages.stage("bake", "baking the preview scene"):
-        api.bake(groom, baked, overrides={"children.count": min(children, 20000)})
-    with stages.stage("sweeps", "sweeping the quality knobs"):
-        rows, written = run_bench(groom, out_dir, children=children, quick=quick, baked_path=baked)
+    with tempfile.TemporaryDirectory() as tmp:
+        baked = os.path.join(tmp, "bench_baked.usdc")  # the preview knobs' scene, not kept
+        with stages.stage("bake", "baking the preview scene"):
+            api.bake(groom, baked, overrides={"children.count": min(children, 20000)})
+        with stages.stage("sweeps", "sweeping the quality knobs"):
+            rows, written = run_bench(groom, out_dir, children=children, quick=quick, baked_path=baked)
     if not (quiet or as_json):
         _out.print(open(written[0]).read(), markup=False)
         _out.print(f"wrote {', '.join(written)}")
