@@ -143,7 +143,6 @@ def write_image(
     Rows go top to bottom (row 0 is the top of the image).
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)  # as the USD writer does
     ext = path.suffix.lower()
     if ext not in WRITE_FORMATS:
         raise UsageError(
@@ -192,6 +191,7 @@ def write_image(
     # Same folder (so os.replace is a rename), same extension (OIIO picks the format by it).
     tmp_path = path.with_name(f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp{ext}")
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)  # a missing folder is made, as the USD writer does
         _write_oiio(tmp_path, spec, buffer)
         os.replace(tmp_path, path)
     except BaseException as exc:

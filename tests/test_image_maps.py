@@ -218,12 +218,16 @@ def test_atomic_write_failure_leaves_nothing(tmp_path, monkeypatch):
 
 
 def test_write_error_names_file(tmp_path):
-    missing = tmp_path / "no" / "such" / "dir" / "x.exr"
+    (tmp_path / "file").write_text("not a folder")
+    blocked = tmp_path / "file" / "x.exr"  # the parent is a file: the folder cannot be made
     with pytest.raises(HairtoolError, match=r"x\.exr"):
-        write_image(missing, np.zeros((2, 2), np.float32))
+        write_image(blocked, np.zeros((2, 2), np.float32))
     with pytest.raises(UsageError, match=r"\.jpg"):
         write_image(tmp_path / "x.jpg", np.zeros((2, 2), np.float32))
-    assert os.listdir(tmp_path) == []
+    assert os.listdir(tmp_path) == ["file"]
+    # a missing folder is made, as the USD writer does
+    made = write_image(tmp_path / "no" / "such" / "dir" / "x.exr", np.zeros((2, 2), np.float32))
+    assert made.exists()
 
 
 def test_unreadable_file_is_input_error_with_path(tmp_path):
