@@ -12,6 +12,7 @@ written file and a failed write leaves neither a partial file nor a temporary be
 
 from __future__ import annotations
 
+import contextlib
 import os
 import secrets
 from collections.abc import Mapping
@@ -195,7 +196,8 @@ def write_image(
         _write_oiio(tmp_path, spec, buffer)
         os.replace(tmp_path, path)
     except BaseException as exc:
-        tmp_path.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):  # e.g. the folder could not be made
+            tmp_path.unlink(missing_ok=True)
         if isinstance(exc, HairtoolError | OSError):
             raise HairtoolError(f"{path}: cannot write image: {exc}") from exc
         raise
