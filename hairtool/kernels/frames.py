@@ -112,8 +112,10 @@ def _unit_normal(ux, uy, uz, nx, ny, nz, one, seed_tol):
     return seed_normal(ux, uy, uz, nx, ny, nz, zero, zero, zero, one, seed_tol)
 
 
-@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def carry_normal(tx, ty, tz, ux, uy, uz, vx, vy, vz, nx, ny, nz, pos_tol2, consts):
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
+def carry_normal(
+    tx, ty, tz, ux, uy, uz, vx, vy, vz, nx, ny, nz, pos_tol2, one, half, unit_tol2, cos_max_turn, seed_tol
+):
     """The normal N (normal to unit T) carried over one step with chord v to unit tangent U.
 
     Double reflection where it is safe, else the minimal rotation (see the module doc).  The map is
@@ -121,16 +123,12 @@ def carry_normal(tx, ty, tz, ux, uy, uz, vx, vy, vz, nx, ny, nz, pos_tol2, const
     and U, so the serial chain from one normal to the next is two dot products and two multiply-adds.
     With c1 = v.v, vt = v.T, vu = v.U, ct = T.U the mirrored tangent gives
     |U - H1 T|^2 c1 = 2 c1 (1 - ct) + 4 vt vu and v.(U - H1 T) = vt + vu, so one division serves the
-    guard and both mirrors.
+    guard and both mirrors.  The constants come as arguments (``one``, ``half`` and the tolerances of
+    ``consts``), read once per curve: read here, they would be reloaded at every step.
     """
-    one = consts[ONE]
     two = one + one
     four = two + two
-    half = one / two
     quarter = half * half
-    unit_tol2 = consts[UNIT_TOL2]
-    cos_max_turn = consts[COS_MAX_TURN]
-    seed_tol = consts[SEED_TOL]
     c1 = vx * vx + vy * vy + vz * vz
     ct = tx * ux + ty * uy + tz * uz
     vt = vx * tx + vy * ty + vz * tz
@@ -195,7 +193,10 @@ def transport_curve(
     others below ~1e-6 in float32.
     """
     one = consts[ONE]
+    half = one / (one + one)
     seed_tol = consts[SEED_TOL]
+    unit_tol2 = consts[UNIT_TOL2]
+    cos_max_turn = consts[COS_MAX_TURN]
     pos_tol2 = max(pos_tol * pos_tol, consts[TINY2])
     if stop <= start:
         return
@@ -235,7 +236,26 @@ def transport_curve(
             y0 = y1
             z0 = z1
             # carry the normal over this step
-            nx, ny, nz = carry_normal(tx, ty, tz, ux, uy, uz, vx, vy, vz, nx, ny, nz, pos_tol2, consts)
+            nx, ny, nz = carry_normal(
+                tx,
+                ty,
+                tz,
+                ux,
+                uy,
+                uz,
+                vx,
+                vy,
+                vz,
+                nx,
+                ny,
+                nz,
+                pos_tol2,
+                one,
+                half,
+                unit_tol2,
+                cos_max_turn,
+                seed_tol,
+            )
             out_n[i, 0] = nx
             out_n[i, 1] = ny
             out_n[i, 2] = nz

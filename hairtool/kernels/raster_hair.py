@@ -42,7 +42,6 @@ from hairtool.kernels.shade import (
     INLINE,
     KERNEL,
     L_SLOT,
-    SCALAR,
     _eye_vector,
     hash_u01,
     mix64,
@@ -132,14 +131,46 @@ def segment_screen(a, screen, points, widths, clip, depth_row, view):
     return ok, x0, y0, za, w0, x1, y1, zb, w1, ta, tb
 
 
-@njit(**SCALAR)
+@njit(**INLINE)
 def footprint_half_width(w0, w1, analytic):
-    """Half-width (samples) of a ribbon's coverage band: w_eff / 2 (+ 1/2 for the box filter)."""
+    """Half-width (samples) of a ribbon's coverage band: w_eff / 2, plus the half-diagonal of a
+    sample (sqrt(2) / 2, its farthest reach across any strand) for analytic coverage."""
     h = 0.5 * max(max(w0, 1.0), max(w1, 1.0))
-    return h + 0.5 if analytic else h
+    return h + 0.7072 if analytic else h
 
 
-@njit(**SCALAR)
+@njit(**INLINE)
+def _trapezoid_cdf(x, p, q):
+    """CDF at x of a*p + b*q for a, b uniform in [-1/2, 1/2] (p >= q >= 0, p^2 + q^2 = 1): the
+    projection of a unit sample box on a unit normal (|nx|, |ny|) is this trapezoid."""
+    a = 0.5 * (p - q)
+    b = 0.5 * (p + q)
+    if q < 1e-9:
+        c = x / p + 0.5
+    elif x <= -b:
+        c = 0.0
+    elif x <= -a:
+        c = (x + b) * (x + b) / (2.0 * p * q)
+    elif x <= a:
+        c = 0.5 * q / p + (x + a) / p
+    elif x < b:
+        c = 1.0 - (b - x) * (b - x) / (2.0 * p * q)
+    else:
+        c = 1.0
+    return min(1.0, max(0.0, c))
+
+
+@njit(**INLINE)
+def strip_coverage(d, width, nx, ny):
+    """Exact area of a unit sample box whose centre is at signed distance d from the axis of an
+    infinite strip of the given width with unit normal (nx, ny). Summed over the samples of a
+    lattice it is exactly the strip's area, at any angle."""
+    p = max(abs(nx), abs(ny))
+    q = min(abs(nx), abs(ny))
+    return _trapezoid_cdf(0.5 * width - d, p, q) - _trapezoid_cdf(-0.5 * width - d, p, q)
+
+
+@njit(**INLINE)
 def segment_frame(x0, y0, x1, y1):
     """(dx, dy, 1 / |d|^2, nx, ny): direction and unit normal of a screen segment (non-degenerate)."""
     dx = x1 - x0
@@ -153,8 +184,12 @@ def segment_frame(x0, y0, x1, y1):
 #: per-sample test decides.
 BAND_MARGIN = 1e-3
 
+#: Reach (samples, across the axis) of a thin ribbon's candidate samples, for the columns scanned: a
+#: tent sample is up to one sample off the axis, which is up to sqrt(2) columns along a steep segment.
+THIN_REACH = 1.5
 
-@njit(**SCALAR)
+
+@njit(**INLINE)
 def major_range(x_major, x0, y0, x1, y1, nx, ny, h, lo, hi):
     """[first, last] major-axis indices of the samples a band of half-width h can cover."""
     if x_major:
@@ -166,7 +201,7 @@ def major_range(x_major, x0, y0, x1, y1, nx, ny, h, lo, hi):
     return first, last
 
 
-@njit(**SCALAR)
+@njit(**INLINE)
 def band(x_major, x0, y0, nx, ny, h):
     """(v0, slope, half, u0): across the major axis the band of half-width h around a segment's
     axis spans [v0 + (pu - u0) slope - half, ... + half] at major-axis centre pu."""
@@ -175,7 +210,7 @@ def band(x_major, x0, y0, nx, ny, h):
     return x0, -ny / nx, abs(h / nx), y0
 
 
-@njit(**SCALAR)
+@njit(**INLINE)
 def minor_range(iu, v0, slope, half, u0, lo, hi):
     """[first, last] minor-axis indices at major index iu whose centres lie in the band."""
     vc = v0 + (iu + 0.5 - u0) * slope
@@ -184,32 +219,32 @@ def minor_range(iu, v0, slope, half, u0, lo, hi):
     return first, last
 
 
-@njit(**SCALAR)
+@njit(**INLINE)
 def coverage(ix, iy, x0, y0, w0, w1, dx, dy, inv_len2, nx, ny, last, analytic):
     """(alpha_geometry, t) of sample (ix, iy) by one ribbon; alpha 0 where it does not cover.
 
     t = projection parameter (screen space), owned in [0, 1) ([0, 1] on a strand's last segment);
-    d = distance to the axis; w = width at t; box: 1 if d < max(w, 1) / 2; analytic (the sample a
-    unit box across the strand): clamp(max(w, 1) / 2 + 1/2 - d, 0, 1); both times min(w, 1).
+    d = distance to the axis; w = width at t; box (point sampling): 1 if d < max(w, 1) / 2; analytic:
+    the area of the sample box inside the strip of width max(w, 1) (:func:`strip_coverage`); both
+    times min(w, 1).
     """
     qx = ix + 0.5 - x0
     qy = iy + 0.5 - y0
     t = (qx * dx + qy * dy) * inv_len2
     alpha = 0.0
     if t >= 0.0 and (t < 1.0 or (t == 1.0 and last)):
-        d = abs(qx * nx + qy * ny)
+        d = qx * nx + qy * ny
         w = w0 + t * (w1 - w0)
-        half = 0.5 * max(w, 1.0)
         if analytic:
-            cov = min(1.0, half + 0.5 - d)
+            cov = strip_coverage(d, max(w, 1.0), nx, ny)
         else:
-            cov = 1.0 if d < half else 0.0
+            cov = 1.0 if abs(d) < 0.5 * max(w, 1.0) else 0.0
         if cov > 0.0:
             alpha = min(w, 1.0) * cov
     return alpha, t
 
 
-@njit(**SCALAR)
+@njit(**INLINE)
 def depth_at(t, z0, z1, iz0, iz1, persp):
     """View depth at screen parameter t: 1/depth is linear in screen space (iz = 1/z at the ends)."""
     if persp:
@@ -217,7 +252,7 @@ def depth_at(t, z0, z1, iz0, iz1, persp):
     return z0 + t * (z1 - z0)
 
 
-@njit(**SCALAR)
+@njit(**INLINE)
 def param_at(t, z, iz1, ta, tb, persp):
     """Attribute parameter u along the whole segment at screen parameter t, depth z (perspective-correct)."""
     tw = t * iz1 * z if persp else t
@@ -357,7 +392,7 @@ def raster_triangles_in_tile(
 
 
 # ---------------------------------------------------------------------------------------- resolve helpers
-@njit(**SCALAR)
+@njit(**INLINE)
 def _lerp_unit(ax, ay, az, bx, by, bz, u, fx, fy, fz):
     """normalize(a + u (b - a)), falling back to normalize(f), then +Y."""
     x = ax + u * (bx - ax)
@@ -469,16 +504,14 @@ def _tail_add(tail_rgb, tail_sum, tail_trans, s, vertex_rgb, a, u, alpha):
     tail_trans[s] *= 1.0 - alpha
 
 
-@njit(**SCALAR)
-def thin_columns(uu0, du, dv, lo, hi):
-    """(first, last, 1 / du, dv / du): the major-axis columns a thin segment owns, those whose centre
-    lies in [min(u0, u1), max(u0, u1)) (consecutive segments of a strand share none), clamped to [lo, hi)."""
-    u_lo = min(uu0, uu0 + du)
-    u_hi = max(uu0, uu0 + du)
-    first = max(lo, int(math.ceil(u_lo - 0.5)))
-    last = min(hi - 1, int(math.ceil(u_hi - 0.5)) - 1)
-    inv_du = 1.0 / du
-    return first, last, inv_du, dv * inv_du
+@njit(**INLINE)
+def thin_param(ix, iy, x0, y0, dx, dy, inv_len2, last):
+    """Projection parameter t of sample (ix, iy) on a segment when the segment owns it (0 <= t < 1, or
+    t <= 1 on a strand's last segment), else -1."""
+    t = ((ix + 0.5 - x0) * dx + (iy + 0.5 - y0) * dy) * inv_len2
+    if t < 0.0 or t > 1.0 or (t == 1.0 and not last):
+        t = -1.0
+    return t
 
 
 @njit(**INLINE)
@@ -574,11 +607,16 @@ def raster_tiles_kernel(
     """Rasterize, composite and box-filter every tile into out_rgba (H, W, 4) float32 (linear RGB
     premultiplied by A, A the coverage) and out_depth (H, W) float32 (nearest view depth, inf).
 
+    Coverage: a ribbon at most one sample high in every column it crosses is "thin": each column gets
+    its exact covered area (width x column height), on the sample holding the axis (alpha to
+    coverage) or split between the two nearest by a tent (k-buffer, Wu's lines). Wider ribbons give
+    every sample the exact area of its box inside the strip (:func:`strip_coverage`).
+
     mode MODE_ALPHA_TO_COVERAGE: one hair fragment per sample, the nearest whose alpha beats a
-    stratified per-(strand, pixel) threshold (no sorting; box coverage). MODE_KBUFFER (analytic
-    coverage): the kmax nearest fragments per sample in depth order, blended front to back, and every
-    other fragment accumulated into an order-independent tail (alpha-weighted mean of per-vertex
-    colours; its total transmittance is exact) composited behind them.
+    stratified per-(strand, pixel) threshold (no sorting). MODE_KBUFFER: the kmax nearest fragments
+    per sample in depth order, blended front to back, and every other fragment accumulated into an
+    order-independent tail (alpha-weighted mean of per-vertex colours; its total transmittance is
+    exact) composited behind them.
     """
     height, width = out_depth.shape
     ts = tile * n
@@ -652,7 +690,7 @@ def raster_tiles_kernel(
                 )
                 if ok == 0.0:
                     continue
-                h = footprint_half_width(w0, w1, kbuffer)
+                h = footprint_half_width(w0, w1, True)
                 if (
                     max(x0, x1) + h < sx0
                     or min(x0, x1) - h > sx1
@@ -680,36 +718,38 @@ def raster_tiles_kernel(
                     uu0, vv0, du, dv = y0, x0, dy, dx
                 stretch = math.sqrt(dx * dx + dy * dy) / abs(du)  # ribbon height per unit width, in a column
                 if max(w0, w1) * stretch <= 1.0:
-                    # ---- thin ribbon: at most one sample high in every column it crosses
-                    first_u, last_u, inv_du, slope = thin_columns(uu0, du, dv, lo_u, hi_u)
+                    # ---- thin ribbon: at most one sample high in every column it crosses. Samples are
+                    # owned by the projection parameter, as in the wide path, so joints tile whatever
+                    # the major axis of each segment
+                    # the candidate samples lie up to a sample off the axis (tent), so up to
+                    # stretch <= sqrt(2) columns beyond the ends along it: THIN_REACH covers that
+                    first_u, last_u = major_range(x_major, x0, y0, x1, y1, nx, ny, THIN_REACH, lo_u, hi_u)
+                    slope = dv / du
                     for iu in range(first_u, last_u + 1):
-                        tt = (iu + 0.5 - uu0) * inv_du
                         vc = vv0 + (iu + 0.5 - uu0) * slope
-                        area = (w0 + tt * (w1 - w0)) * stretch
                         if kbuffer:
                             # tent across the two nearest rows (Wu): the unit box filter of a thin line
                             r0 = int(math.floor(vc - 0.5))
                             f = vc - 0.5 - r0
-                            for q in range(2):
-                                iv = r0 + q
-                                weight = 1.0 - f if q == 0 else f
-                                if iv < lo_v or iv >= hi_v or weight <= 0.0:
-                                    continue
-                                ix, iy = (iu, iv) if x_major else (iv, iu)
-                                _fragment(
-                                    ix, iy, area * weight, tt, k, a, geo, cfg, limits, hash_strand, persp, kbuffer, opacity_per_vertex,
-                                    mesh_z, frag_z, frag_a, frag_seg, frag_u, frag_n, tail_rgb, tail_sum, tail_trans, vertex_rgb,
-                                    seg_start, lut_div, lut_mod,
-                                )  # fmt: skip
+                            nrows = 2
                         else:
-                            iv = int(math.floor(vc))
-                            if iv < lo_v or iv >= hi_v:
+                            r0 = int(math.floor(vc))
+                            f = 0.0
+                            nrows = 1
+                        for q in range(nrows):
+                            iv = r0 + q
+                            weight = 1.0 - f if q == 0 else f
+                            if iv < lo_v or iv >= hi_v or weight <= 0.0:
                                 continue
                             ix, iy = (iu, iv) if x_major else (iv, iu)
+                            tt = thin_param(ix, iy, x0, y0, dx, dy, inv_len2, last)
+                            if tt < 0.0:
+                                continue
                             _fragment(
-                                ix, iy, area, tt, k, a, geo, cfg, limits, hash_strand, persp, kbuffer, opacity_per_vertex,
-                                mesh_z, frag_z, frag_a, frag_seg, frag_u, frag_n, tail_rgb, tail_sum, tail_trans, vertex_rgb,
-                                seg_start, lut_div, lut_mod,
+                                ix, iy, (w0 + tt * (w1 - w0)) * stretch * weight, tt, k, a, geo, cfg, limits,
+                                hash_strand, persp, kbuffer, opacity_per_vertex, mesh_z, frag_z, frag_a, frag_seg,
+                                frag_u, frag_n, tail_rgb, tail_sum, tail_trans, vertex_rgb, seg_start, lut_div,
+                                lut_mod,
                             )  # fmt: skip
                     continue
                 # ---- wide ribbon: the band across the major axis, every sample tested
@@ -719,7 +759,7 @@ def raster_tiles_kernel(
                     first_v, last_v = minor_range(iu, v0, slope, half, u0, lo_v, hi_v)
                     for iv in range(first_v, last_v + 1):
                         ix, iy = (iu, iv) if x_major else (iv, iu)
-                        alpha, tt = coverage(ix, iy, x0, y0, w0, w1, dx, dy, inv_len2, nx, ny, last, kbuffer)
+                        alpha, tt = coverage(ix, iy, x0, y0, w0, w1, dx, dy, inv_len2, nx, ny, last, True)
                         if alpha <= 0.0:
                             continue
                         _fragment(
@@ -870,14 +910,17 @@ def shadow_depth_tiles_kernel(
                     lo_u, hi_u, lo_v, hi_v = sy0, sy1, sx0, sx1
                     uu0, vv0, du, dv = y0, x0, dy, dx
                 if max(w0, w1) <= 1.0:
-                    # at most a texel wide: a one-texel line, the texel each crossed column's axis point is in
-                    first_u, last_u, inv_du, slope = thin_columns(uu0, du, dv, lo_u, hi_u)
+                    # at most a texel wide: a one-texel line, the texel holding the axis in every column
+                    first_u, last_u = major_range(x_major, x0, y0, x1, y1, nx, ny, THIN_REACH, lo_u, hi_u)
+                    slope = dv / du
                     for iu in range(first_u, last_u + 1):
-                        tt = (iu + 0.5 - uu0) * inv_du
                         iv = int(math.floor(vv0 + (iu + 0.5 - uu0) * slope))
                         if iv < lo_v or iv >= hi_v:
                             continue
                         ix, iy = (iu, iv) if x_major else (iv, iu)
+                        tt = thin_param(ix, iy, x0, y0, dx, dy, inv_len2, True)
+                        if tt < 0.0:
+                            continue
                         z = depth_at(tt, z0, z1, iz0, iz1, persp)
                         s = (iy - sy0) * stride + (ix - sx0)
                         if z < zbuf[s]:

@@ -39,8 +39,6 @@ from numba import get_thread_id, njit, prange
 #: (a call passing arrays costs ~100 ns in numba: every array travels as an exploded struct and is
 #: reference counted). Division by zero gives inf/nan as in numpy, not an exception.
 INLINE = {"cache": True, "error_model": "numpy", "inline": "always"}
-#: helpers taking scalars only: LLVM inlines them, and numba-IR inlining would only cost compile time
-SCALAR = {"cache": True, "error_model": "numpy"}
 CALL = {"cache": True, "error_model": "numpy", "_nrt": False}
 KERNEL = {"cache": True, "parallel": True, "error_model": "numpy", "_nrt": False}
 
@@ -70,7 +68,7 @@ MATERIAL_FIELDS = 16
 
 
 # ---------------------------------------------------------------------------------------- hashing
-@njit(**SCALAR)
+@njit(**INLINE)
 def mix64(x):
     """SplitMix64 finalizer (uint64 -> uint64), the one hash behind every seeded choice here."""
     x = np.uint64(x)
@@ -79,7 +77,7 @@ def mix64(x):
     return x ^ (x >> np.uint64(31))
 
 
-@njit(**SCALAR)
+@njit(**INLINE)
 def hash_u01(a, b, c, seed):
     """Uniform float in [0, 1) from four integers (strand, x, y, seed)."""
     h = mix64(np.uint64(seed) * np.uint64(0x9E3779B97F4A7C15) + np.uint64(a))
@@ -96,7 +94,7 @@ def strand_bias_kernel(strand_ids, seed, amount, out):
 
 
 # ---------------------------------------------------------------------------------------- terms
-@njit(**SCALAR)
+@njit(**INLINE)
 def kajiya_kay_terms(tx, ty, tz, lx, ly, lz, vx, vy, vz, b1, b2, p1, p2):
     """(diffuse, primary, secondary) for unit T, L, V; peaks at half-angles b1 and b2 (radians).
 

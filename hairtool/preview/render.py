@@ -710,9 +710,7 @@ def render(
                 ts = settings.tile_size * n
                 if screen is None:
                     screen = np.zeros((0, 4), dtype=np.float32)
-                hair_offsets, hair_items = bin_segments(
-                    hair, runs, screen, main_view, ts, plan.blending == "kbuffer"
-                )
+                hair_offsets, hair_items = bin_segments(hair, runs, screen, main_view, ts, True)
                 tri_screen, tri_corners, tri_normals, tri_colors = clip_triangles(scene.mesh, main_view)
                 mesh_offsets, mesh_items = bin_triangles(tri_screen, main_view, ts)
                 counts["tile_segment_entries"] = len(hair_items)
