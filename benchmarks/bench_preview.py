@@ -181,7 +181,8 @@ def main() -> None:
         return
     hair = scene.hair
     print(
-        f"Scene: {hair.num_strands} strands, {hair.num_segments} segments, {scene.mesh.num_triangles} triangles, "
+        f"Scene: {hair.num_strands} strands, {hair.num_segments} segments, "
+        f"{scene.mesh.num_triangles} triangles, "
         f"{args.size}x{args.size}; {get_num_threads()} threads; median of {args.repeat} warm runs "
         f"(scene build {build_seconds:.2f} s, not counted)\n"
     )

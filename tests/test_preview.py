@@ -61,8 +61,13 @@ def make_hair(strands, widths=0.5, colors=None, opacity=1.0, settings=QUIET):
         )
     op = np.broadcast_to(np.asarray(opacity, np.float32), (len(strands),)).copy()
     primvars["displayOpacity"] = Primvar(op, "uniform", "float[]")
-    curves = Curves(points=points, counts=counts, basis=np.full(len(counts), Basis.LINEAR, np.int8), widths=w,
-                    primvars=primvars)  # fmt: skip
+    curves = Curves(
+        points=points,
+        counts=counts,
+        basis=np.full(len(counts), Basis.LINEAR, np.int8),
+        widths=w,
+        primvars=primvars,
+    )
     return R.hair_prims([curves], settings, spatial_order=False)
 
 
@@ -315,8 +320,10 @@ def test_pcf_matches_twin_and_taps_are_a_disk():
         offsets = shadow_kernels.pcf_taps(9) * 2.0
         pts = np.column_stack([rng.uniform(-9, 9, (300, 2)), rng.uniform(-5, 10, 300)])
         got = _pcf(pts, smap, view, params, offsets)
-        want = [np_pcf(smap, view.clip, view.depth_row, params, offsets, p.astype(np.float32).astype(np.float64))
-                for p in pts]  # fmt: skip
+        want = [
+            np_pcf(smap, view.clip, view.depth_row, params, offsets, p.astype(np.float32).astype(np.float64))
+            for p in pts
+        ]
         np.testing.assert_allclose(got, want, atol=1e-12)
     for n in (1, 7, 36):
         taps = shadow_kernels.pcf_taps(n)
@@ -470,11 +477,21 @@ def np_shade_hair(hair, k, u, eye, persp, lights, settings):
     rgb = settings.ambient * base
     for light in lights:
         lv = -unit(light.direction)
-        d, s1, s2 = np_terms(t, lv, v, math.radians(settings.primary_shift), -math.radians(settings.secondary_shift),
-                             settings.primary_exponent, settings.secondary_exponent)  # fmt: skip
+        d, s1, s2 = np_terms(
+            t,
+            lv,
+            v,
+            math.radians(settings.primary_shift),
+            -math.radians(settings.secondary_shift),
+            settings.primary_exponent,
+            settings.secondary_exponent,
+        )
         e = np.asarray(light.color) * light.intensity
-        rgb = rgb + e * (settings.diffuse * d * base + settings.primary_strength * s1 * np.asarray(settings.primary_color)
-                         + settings.secondary_strength * s2 * np.asarray(settings.secondary_tint) * base)  # fmt: skip
+        rgb = rgb + e * (
+            settings.diffuse * d * base
+            + settings.primary_strength * s1 * np.asarray(settings.primary_color)
+            + settings.secondary_strength * s2 * np.asarray(settings.secondary_tint) * base
+        )
     return rgb
 
 
@@ -513,8 +530,9 @@ def np_render(scene, settings):
                     nrm = -nrm if nrm @ v < 0 else nrm
                     rgb = settings.ambient * (bary @ colors[f])
                     for light in scene.lights:
-                        rgb = rgb + np.asarray(light.color) * light.intensity * max(0.0, nrm @ -unit(light.direction)) * (
-                            bary @ colors[f])  # fmt: skip
+                        rgb = rgb + np.asarray(light.color) * light.intensity * max(
+                            0.0, nrm @ -unit(light.direction)
+                        ) * (bary @ colors[f])
                     mesh_rgb[s] = rgb
     # hair fragments per sample, in segment order
     per_sample = {}
@@ -524,10 +542,12 @@ def np_render(scene, settings):
         if z >= mesh_z[s] or z < view.params[2] or z > view.params[3] or alpha < 1 / 1024:
             continue
         per_sample.setdefault(s, []).append((z, alpha, k, u))
-    vertex_rgb = np.array([np_shade_hair(hair, k, 0.0, eye, persp, scene.lights, settings) for k in
-                           range(hair.num_segments)])  # fmt: skip
-    vertex_rgb_end = np.array([np_shade_hair(hair, k, 1.0, eye, persp, scene.lights, settings) for k in
-                               range(hair.num_segments)])  # fmt: skip
+    vertex_rgb = np.array(
+        [np_shade_hair(hair, k, 0.0, eye, persp, scene.lights, settings) for k in range(hair.num_segments)]
+    )
+    vertex_rgb_end = np.array(
+        [np_shade_hair(hair, k, 1.0, eye, persp, scene.lights, settings) for k in range(hair.num_segments)]
+    )
     sample_rgba = np.zeros((len(mesh_z), 4))
     for s in range(len(mesh_z)):
         frags = per_sample.get(s, [])
@@ -554,8 +574,13 @@ def np_render(scene, settings):
                 trans *= 1 - alpha
             if tail:
                 alphas = np.array([frags[i][1] for i in tail])
-                cols = np.array([vertex_rgb[frags[i][2]] + frags[i][3] * (vertex_rgb_end[frags[i][2]] -
-                                 vertex_rgb[frags[i][2]]) for i in tail])  # fmt: skip
+                cols = np.array(
+                    [
+                        vertex_rgb[frags[i][2]]
+                        + frags[i][3] * (vertex_rgb_end[frags[i][2]] - vertex_rgb[frags[i][2]])
+                        for i in tail
+                    ]
+                )
                 tail_alpha = 1 - np.prod(1 - alphas)
                 rgb = rgb + trans * tail_alpha * (alphas @ cols) / alphas.sum()
                 trans *= 1 - tail_alpha
@@ -588,8 +613,10 @@ def _twin_scene(perspective: bool, opacity: float):
 
 
 @pytest.mark.parametrize("perspective", [False, True])
-@pytest.mark.parametrize(("blending", "opacity", "samples"), [("alpha_to_coverage", 1.0, 1),
-                         ("alpha_to_coverage", 0.8, 2), ("kbuffer", 0.7, 1), ("kbuffer", 1.0, 2)])  # fmt: skip
+@pytest.mark.parametrize(
+    ("blending", "opacity", "samples"),
+    [("alpha_to_coverage", 1.0, 1), ("alpha_to_coverage", 0.8, 2), ("kbuffer", 0.7, 1), ("kbuffer", 1.0, 2)],
+)
 def test_rasterizer_matches_naive_twin(perspective, blending, opacity, samples):
     scene = _twin_scene(perspective, opacity)
     settings = replace(QUIET, samples=samples, blending=blending, kbuffer_size=2)
@@ -626,10 +653,14 @@ def test_hard_cases_render_finite_and_clip_at_the_near_plane():
     # the crossing strand draws exactly what the strand cut at the near plane draws
     near = 1.0
     cut = np.array([[2.0, -1.0, eye[2] - near], [2.0, -1.0, 0.0]])
-    alone = R.render(scene_of(make_hair([strands[2]], widths=0.05), None, persp_camera(near=near), resolution=(48, 40)),
-                     replace(QUIET, samples=2))  # fmt: skip
-    truncated = R.render(scene_of(make_hair([cut], widths=0.05), None, persp_camera(near=near), resolution=(48, 40)),
-                         replace(QUIET, samples=2))  # fmt: skip
+    alone = R.render(
+        scene_of(make_hair([strands[2]], widths=0.05), None, persp_camera(near=near), resolution=(48, 40)),
+        replace(QUIET, samples=2),
+    )
+    truncated = R.render(
+        scene_of(make_hair([cut], widths=0.05), None, persp_camera(near=near), resolution=(48, 40)),
+        replace(QUIET, samples=2),
+    )
     assert alone.rgba[..., 3].sum() > 0.1
     np.testing.assert_allclose(alone.rgba, truncated.rgba, atol=1e-5)
 
@@ -723,8 +754,15 @@ def test_render_runs_exactly_the_planned_passes():
 
 
 def test_projection_follows_the_usd_camera():
-    cam = Camera(world_from_camera=look_at((0, 0, 10), (0, 0, 0), (0, 1, 0)), focal_length=50,
-                 horizontal_aperture=36, vertical_aperture=36, horizontal_aperture_offset=3.6, near=1, far=50)  # fmt: skip
+    cam = Camera(
+        world_from_camera=look_at((0, 0, 10), (0, 0, 0), (0, 1, 0)),
+        focal_length=50,
+        horizontal_aperture=36,
+        vertical_aperture=36,
+        horizontal_aperture_offset=3.6,
+        near=1,
+        far=50,
+    )
     view = R.make_view(cam, 100, 100)
     hair = make_hair([np.array([[0.0, 0.0, 0.0], [1.8, 1.8, 0.0]])], widths=0.1)
     screen = R.project_hair(hair, view)
@@ -924,5 +962,10 @@ def test_golden_image_of_a_real_asset(tmp_path, regen_golden):
     settings = replace(GOLDEN_SETTINGS, shadow_resolution=512)
     report = R.preview(path, tmp_path / "sintel.exr", hair="/Groom/reference_hair", settings=settings)
     assert report["counts"]["strands"] == 11400 and report["counts"]["triangles"] == 5952
-    assert_golden("preview_sintel_lite", {"rgba": read_image(tmp_path / "sintel.exr")}, rtol=0, atol=2e-3,
-                  regen=regen_golden)  # fmt: skip
+    assert_golden(
+        "preview_sintel_lite",
+        {"rgba": read_image(tmp_path / "sintel.exr")},
+        rtol=0,
+        atol=2e-3,
+        regen=regen_golden,
+    )

@@ -284,9 +284,23 @@ def run_bounds(r, runs, screen, points, widths, clip, depth_row, view, analytic)
 
 @njit(**KERNEL)
 def bin_runs_kernel(
-    chunk_bounds, runs, screen, points, widths, clip, depth_row, view, analytic, tile_samples, ntx, nty, fill,
-    counts, cursor, items,
-):  # fmt: skip
+    chunk_bounds,
+    runs,
+    screen,
+    points,
+    widths,
+    clip,
+    depth_row,
+    view,
+    analytic,
+    tile_samples,
+    ntx,
+    nty,
+    fill,
+    counts,
+    cursor,
+    items,
+):
     """Count (fill=False: counts[chunk, tile] += 1) or list (fill=True: items[cursor[chunk, tile]++] = r)
     the runs of consecutive segments whose bounding box touches each tile. Chunks are fixed
     ranges of runs, so each tile's list is in ascending run order and no two threads write alike."""
@@ -409,10 +423,33 @@ def _lerp_unit(ax, ay, az, bx, by, bz, u, fx, fy, fz):
 
 @njit(**CALL)
 def shade_hair_fragment(
-    seg, u, six, siy, seg_start, seg_curve, points, tangents, colors, color_per_vertex, vertex_vis,
-    per_pixel_shadow, bias, noise_amount, strand_ids, seed, eye, persp, lights, material, smaps, light_clip,
-    light_depth_row, light_params, taps, vis,
-):  # fmt: skip
+    seg,
+    u,
+    six,
+    siy,
+    seg_start,
+    seg_curve,
+    points,
+    tangents,
+    colors,
+    color_per_vertex,
+    vertex_vis,
+    per_pixel_shadow,
+    bias,
+    noise_amount,
+    strand_ids,
+    seed,
+    eye,
+    persp,
+    lights,
+    material,
+    smaps,
+    light_clip,
+    light_depth_row,
+    light_params,
+    taps,
+    vis,
+):
     """Linear RGB of hair fragment (segment seg, parameter u) seen at sample (six, siy)."""
     a = seg_start[seg]
     b = a + 1
@@ -422,9 +459,17 @@ def shade_hair_fragment(
     py = points[a, 1] + u * (points[b, 1] - points[a, 1])
     pz = points[a, 2] + u * (points[b, 2] - points[a, 2])
     tx, ty, tz = _lerp_unit(
-        tangents[a, 0], tangents[a, 1], tangents[a, 2], tangents[b, 0], tangents[b, 1], tangents[b, 2], u,
-        points[b, 0] - points[a, 0], points[b, 1] - points[a, 1], points[b, 2] - points[a, 2],
-    )  # fmt: skip
+        tangents[a, 0],
+        tangents[a, 1],
+        tangents[a, 2],
+        tangents[b, 0],
+        tangents[b, 1],
+        tangents[b, 2],
+        u,
+        points[b, 0] - points[a, 0],
+        points[b, 1] - points[a, 1],
+        points[b, 2] - points[a, 2],
+    )
     vx, vy, vz = _eye_vector(eye, persp, px, py, pz)
     if color_per_vertex:
         br = colors[a, 0] + u * (colors[b, 0] - colors[a, 0])
@@ -459,9 +504,23 @@ def shade_hair_fragment(
 
 @njit(**CALL)
 def shade_mesh_sample(
-    f, b1, b2, tri_corners, tri_normals, tri_colors, eye, persp, lights, material, smaps, light_clip,
-    light_depth_row, light_params, taps, vis,
-):  # fmt: skip
+    f,
+    b1,
+    b2,
+    tri_corners,
+    tri_normals,
+    tri_colors,
+    eye,
+    persp,
+    lights,
+    material,
+    smaps,
+    light_clip,
+    light_depth_row,
+    light_params,
+    taps,
+    vis,
+):
     """Linear RGB of triangle f at perspective-correct barycentrics (1 - b1 - b2, b1, b2)."""
     b0 = 1.0 - b1 - b2
     px = b0 * tri_corners[f, 0, 0] + b1 * tri_corners[f, 1, 0] + b2 * tri_corners[f, 2, 0]
@@ -516,9 +575,33 @@ def thin_param(ix, iy, x0, y0, dx, dy, inv_len2, last):
 
 @njit(**INLINE)
 def _fragment(
-    ix, iy, alpha, tt, k, a, geo, cfg, limits, hash_strand, persp, kbuffer, opacity_per_vertex, mesh_z, frag_z,
-    frag_a, frag_seg, frag_u, frag_n, tail_rgb, tail_sum, tail_trans, vertex_rgb, seg_start, lut_div, lut_mod,
-):  # fmt: skip
+    ix,
+    iy,
+    alpha,
+    tt,
+    k,
+    a,
+    geo,
+    cfg,
+    limits,
+    hash_strand,
+    persp,
+    kbuffer,
+    opacity_per_vertex,
+    mesh_z,
+    frag_z,
+    frag_a,
+    frag_seg,
+    frag_u,
+    frag_n,
+    tail_rgb,
+    tail_sum,
+    tail_trans,
+    vertex_rgb,
+    seg_start,
+    lut_div,
+    lut_mod,
+):
     """Depth-test one hair fragment (segment k at screen parameter tt, geometric alpha) at sample
     (ix, iy) of the tile and keep it: alpha to coverage (nearest passing fragment) or k-buffer.
 
@@ -589,21 +672,71 @@ def _fragment(
 # ---------------------------------------------------------------------------------------- the tile kernel
 @njit(**KERNEL)
 def raster_tiles_kernel(
-    mode, n, kmax, tile, tile_order,
+    mode,
+    n,
+    kmax,
+    tile,
+    tile_order,
     # hair
-    runs, seg_start, seg_curve, seg_last, screen, points, widths, tangents, colors, color_per_vertex, opacity,
-    opacity_per_vertex, strand_ids, clip, depth_row, view, hair_offsets, hair_items,
+    runs,
+    seg_start,
+    seg_curve,
+    seg_last,
+    screen,
+    points,
+    widths,
+    tangents,
+    colors,
+    color_per_vertex,
+    opacity,
+    opacity_per_vertex,
+    strand_ids,
+    clip,
+    depth_row,
+    view,
+    hair_offsets,
+    hair_items,
     # meshes
-    tri_screen, tri_corners, tri_normals, tri_colors, mesh_offsets, mesh_items,
+    tri_screen,
+    tri_corners,
+    tri_normals,
+    tri_colors,
+    mesh_offsets,
+    mesh_items,
     # shading
-    vertex_vis, per_pixel_shadow, vertex_rgb, bias, noise_amount, seed, eye, lights, material, smaps,
-    light_clip, light_depth_row, light_params, taps,
+    vertex_vis,
+    per_pixel_shadow,
+    vertex_rgb,
+    bias,
+    noise_amount,
+    seed,
+    eye,
+    lights,
+    material,
+    smaps,
+    light_clip,
+    light_depth_row,
+    light_params,
+    taps,
     # per-thread scratch (see hairtool.preview.render.tile_scratch)
-    s_mesh_z, s_mesh_f, s_mesh_b1, s_mesh_b2, s_frag_z, s_frag_a, s_frag_seg, s_frag_u, s_frag_n, s_tail_rgb,
-    s_tail_sum, s_tail_trans, s_vis, s_lut,
+    s_mesh_z,
+    s_mesh_f,
+    s_mesh_b1,
+    s_mesh_b2,
+    s_frag_z,
+    s_frag_a,
+    s_frag_seg,
+    s_frag_u,
+    s_frag_n,
+    s_tail_rgb,
+    s_tail_sum,
+    s_tail_trans,
+    s_vis,
+    s_lut,
     # output
-    out_rgba, out_depth,
-):  # fmt: skip
+    out_rgba,
+    out_depth,
+):
     """Rasterize, composite and box-filter every tile into out_rgba (H, W, 4) float32 (linear RGB
     premultiplied by A, A the coverage) and out_depth (H, W) float32 (nearest view depth, inf).
 
@@ -676,9 +809,21 @@ def raster_tiles_kernel(
         # ---- opaque triangles: nearest per sample
         if mesh_offsets[t + 1] > mesh_offsets[t]:
             raster_triangles_in_tile(
-                mesh_offsets[t], mesh_offsets[t + 1], mesh_items, tri_screen, persp, sx0, sy0, sx1, sy1, stride,
-                mesh_z, mesh_f, mesh_b1, mesh_b2,
-            )  # fmt: skip
+                mesh_offsets[t],
+                mesh_offsets[t + 1],
+                mesh_items,
+                tri_screen,
+                persp,
+                sx0,
+                sy0,
+                sx1,
+                sy1,
+                stride,
+                mesh_z,
+                mesh_f,
+                mesh_b1,
+                mesh_b2,
+            )
         # ---- hair fragments
         for it in range(hair_offsets[t], hair_offsets[t + 1]):
             run = hair_items[it]
@@ -746,11 +891,33 @@ def raster_tiles_kernel(
                             if tt < 0.0:
                                 continue
                             _fragment(
-                                ix, iy, (w0 + tt * (w1 - w0)) * stretch * weight, tt, k, a, geo, cfg, limits,
-                                hash_strand, persp, kbuffer, opacity_per_vertex, mesh_z, frag_z, frag_a, frag_seg,
-                                frag_u, frag_n, tail_rgb, tail_sum, tail_trans, vertex_rgb, seg_start, lut_div,
+                                ix,
+                                iy,
+                                (w0 + tt * (w1 - w0)) * stretch * weight,
+                                tt,
+                                k,
+                                a,
+                                geo,
+                                cfg,
+                                limits,
+                                hash_strand,
+                                persp,
+                                kbuffer,
+                                opacity_per_vertex,
+                                mesh_z,
+                                frag_z,
+                                frag_a,
+                                frag_seg,
+                                frag_u,
+                                frag_n,
+                                tail_rgb,
+                                tail_sum,
+                                tail_trans,
+                                vertex_rgb,
+                                seg_start,
+                                lut_div,
                                 lut_mod,
-                            )  # fmt: skip
+                            )
                     continue
                 # ---- wide ribbon: the band across the major axis, every sample tested
                 first_u, last_u = major_range(x_major, x0, y0, x1, y1, nx, ny, h, lo_u, hi_u)
@@ -763,10 +930,33 @@ def raster_tiles_kernel(
                         if alpha <= 0.0:
                             continue
                         _fragment(
-                            ix, iy, alpha, tt, k, a, geo, cfg, limits, hash_strand, persp, kbuffer, opacity_per_vertex,
-                            mesh_z, frag_z, frag_a, frag_seg, frag_u, frag_n, tail_rgb, tail_sum, tail_trans, vertex_rgb,
-                            seg_start, lut_div, lut_mod,
-                        )  # fmt: skip
+                            ix,
+                            iy,
+                            alpha,
+                            tt,
+                            k,
+                            a,
+                            geo,
+                            cfg,
+                            limits,
+                            hash_strand,
+                            persp,
+                            kbuffer,
+                            opacity_per_vertex,
+                            mesh_z,
+                            frag_z,
+                            frag_a,
+                            frag_seg,
+                            frag_u,
+                            frag_n,
+                            tail_rgb,
+                            tail_sum,
+                            tail_trans,
+                            vertex_rgb,
+                            seg_start,
+                            lut_div,
+                            lut_mod,
+                        )
         # ---- resolve: shade, composite front to back, box filter the n x n samples of each pixel
         px0 = tx * tile
         py0 = ty * tile
@@ -791,11 +981,33 @@ def raster_tiles_kernel(
                         if not kbuffer:
                             if frag_seg[s] >= 0:
                                 cr, cg, cb = shade_hair_fragment(
-                                    frag_seg[s], frag_u[s], six, siy, seg_start, seg_curve, points,
-                                    tangents, colors, color_per_vertex, vertex_vis, per_pixel_shadow, bias, noise_amount,
-                                    strand_ids, seed, eye, persp, lights, material, smaps, light_clip, light_depth_row,
-                                    light_params, taps, vis,
-                                )  # fmt: skip
+                                    frag_seg[s],
+                                    frag_u[s],
+                                    six,
+                                    siy,
+                                    seg_start,
+                                    seg_curve,
+                                    points,
+                                    tangents,
+                                    colors,
+                                    color_per_vertex,
+                                    vertex_vis,
+                                    per_pixel_shadow,
+                                    bias,
+                                    noise_amount,
+                                    strand_ids,
+                                    seed,
+                                    eye,
+                                    persp,
+                                    lights,
+                                    material,
+                                    smaps,
+                                    light_clip,
+                                    light_depth_row,
+                                    light_params,
+                                    taps,
+                                    vis,
+                                )
                                 trans = 0.0
                                 zmin = min(zmin, frag_z[s])
                         else:
@@ -804,11 +1016,33 @@ def raster_tiles_kernel(
                             for q in range(cnt):
                                 fa = frag_a[base + q]
                                 hr, hg, hb = shade_hair_fragment(
-                                    frag_seg[base + q], frag_u[base + q], six, siy, seg_start, seg_curve, points,
-                                    tangents, colors, color_per_vertex, vertex_vis, per_pixel_shadow, bias, noise_amount,
-                                    strand_ids, seed, eye, persp, lights, material, smaps, light_clip, light_depth_row,
-                                    light_params, taps, vis,
-                                )  # fmt: skip
+                                    frag_seg[base + q],
+                                    frag_u[base + q],
+                                    six,
+                                    siy,
+                                    seg_start,
+                                    seg_curve,
+                                    points,
+                                    tangents,
+                                    colors,
+                                    color_per_vertex,
+                                    vertex_vis,
+                                    per_pixel_shadow,
+                                    bias,
+                                    noise_amount,
+                                    strand_ids,
+                                    seed,
+                                    eye,
+                                    persp,
+                                    lights,
+                                    material,
+                                    smaps,
+                                    light_clip,
+                                    light_depth_row,
+                                    light_params,
+                                    taps,
+                                    vis,
+                                )
                                 cr += trans * fa * hr
                                 cg += trans * fa * hg
                                 cb += trans * fa * hb
@@ -824,10 +1058,23 @@ def raster_tiles_kernel(
                                 trans *= 1.0 - tail_alpha
                         if trans > 0.0 and mesh_f[s] >= 0:
                             mr, mg, mb = shade_mesh_sample(
-                                mesh_f[s], mesh_b1[s], mesh_b2[s], tri_corners, tri_normals, tri_colors, eye,
-                                persp, lights, material, smaps, light_clip, light_depth_row, light_params, taps,
+                                mesh_f[s],
+                                mesh_b1[s],
+                                mesh_b2[s],
+                                tri_corners,
+                                tri_normals,
+                                tri_colors,
+                                eye,
+                                persp,
+                                lights,
+                                material,
+                                smaps,
+                                light_clip,
+                                light_depth_row,
+                                light_params,
+                                taps,
                                 vis,
-                            )  # fmt: skip
+                            )
                             cr += trans * mr
                             cg += trans * mg
                             cb += trans * mb
@@ -848,8 +1095,25 @@ def raster_tiles_kernel(
 # ---------------------------------------------------------------------------------------- shadow maps
 @njit(**KERNEL)
 def shadow_depth_tiles_kernel(
-    tile, tile_order, runs, screen, points, widths, clip, depth_row, view, hair_offsets, hair_items, tri_screen, mesh_offsets, mesh_items, s_zbuf, s_tri, s_bary, out,
-):  # fmt: skip
+    tile,
+    tile_order,
+    runs,
+    screen,
+    points,
+    widths,
+    clip,
+    depth_row,
+    view,
+    hair_offsets,
+    hair_items,
+    tri_screen,
+    mesh_offsets,
+    mesh_items,
+    s_zbuf,
+    s_tri,
+    s_bary,
+    out,
+):
     """Nearest light-view depth per texel, out (R, R) float32 (+inf where empty), by tiles.
 
     Hair at most one texel wide is drawn as a one-texel line (the texel holding the axis in every
@@ -877,9 +1141,21 @@ def shadow_depth_tiles_kernel(
             zbuf[s] = np.inf
         if mesh_offsets[t + 1] > mesh_offsets[t]:
             raster_triangles_in_tile(
-                mesh_offsets[t], mesh_offsets[t + 1], mesh_items, tri_screen, persp, sx0, sy0, sx1, sy1, stride,
-                zbuf, s_tri[tid], s_bary[tid], s_bary[tid],
-            )  # fmt: skip
+                mesh_offsets[t],
+                mesh_offsets[t + 1],
+                mesh_items,
+                tri_screen,
+                persp,
+                sx0,
+                sy0,
+                sx1,
+                sy1,
+                stride,
+                zbuf,
+                s_tri[tid],
+                s_bary[tid],
+                s_bary[tid],
+            )
         for it in range(hair_offsets[t], hair_offsets[t + 1]):
             run = hair_items[it]
             for j in range(runs[run, 2]):

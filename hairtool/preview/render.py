@@ -432,9 +432,19 @@ def bin_segments(hair: HairPrims, runs, screen: np.ndarray, view: View, tile_sam
     counts = np.zeros((len(bounds) - 1, ntx * nty), dtype=np.int64)
     dummy = np.zeros(0, dtype=np.int32)
     args = (
-        bounds, runs, screen, hair.points, hair.widths, view.clip, view.depth_row, view.params, analytic,
-        tile_samples, ntx, nty,
-    )  # fmt: skip
+        bounds,
+        runs,
+        screen,
+        hair.points,
+        hair.widths,
+        view.clip,
+        view.depth_row,
+        view.params,
+        analytic,
+        tile_samples,
+        ntx,
+        nty,
+    )
     if len(runs):
         _raster.bin_runs_kernel(*args, False, counts, counts, dummy)
     offsets, cursor = _lists(counts)
@@ -631,10 +641,14 @@ class Framebuffer:
 
 
 def render(
-    scene: PreviewScene, settings: PreviewSettings = PreviewSettings(), plan: Plan | None = None
+    scene: PreviewScene, settings: PreviewSettings | None = None, plan: Plan | None = None
 ) -> Framebuffer:
-    """Render ``scene`` (pure: no files). The image size is ``scene.resolution``."""
-    settings = settings.validated()
+    """Render ``scene`` (pure: no files) with the passes of ``plan`` (default: :func:`plan_render`).
+
+    The image is ``scene.resolution`` pixels; lights are used as given (the default key light is
+    added by :func:`preview`, not here).
+    """
+    settings = (settings or PreviewSettings()).validated()
     plan = plan or plan_render(scene, settings)
     timer = _Timer()
     width, height = (int(v) for v in scene.resolution)
@@ -650,23 +664,37 @@ def render(
         "lights": len(lights),
         "threads": get_num_threads(),
     }
+    # shadow state: one slot per shadow-casting light (one dummy slot when there is none)
     unit_taps = _shadow.pcf_taps(settings.shadow_taps)
     slots = {light: slot for slot, light in enumerate(plan.shadow_lights)}
-    num_slots = len(plan.shadow_lights)
-    smaps = np.full((max(num_slots, 1), 1, 1), np.inf, dtype=np.float32)
-    light_clip = np.zeros((max(num_slots, 1), 4, 4))
-    light_depth_row = np.zeros((max(num_slots, 1), 4))
-    light_params = np.zeros((max(num_slots, 1), _shadow.PARAM_FIELDS))
-    taps = np.zeros((max(num_slots, 1), len(unit_taps), 2))
-    runs = segment_runs(hair)
-    vertex_vis = np.ones(
-        (hair.num_vertices if plan.shadow_eval == "vertex" else 0, max(num_slots, 1)), np.float32
-    )
-    bias = np.zeros(0, dtype=np.float32)
-    screen = None
+    num_slots = max(len(plan.shadow_lights), 1)
+    smaps = np.full((num_slots, 1, 1), np.inf, dtype=np.float32)
+    light_clip = np.zeros((num_slots, 4, 4))
+    light_depth_row = np.zeros((num_slots, 4))
+    light_params = np.zeros((num_slots, _shadow.PARAM_FIELDS))
+    taps = np.zeros((num_slots, len(unit_taps), 2))
+    vertex_vis = np.ones((hair.num_vertices if plan.shadow_eval == "vertex" else 0, num_slots), np.float32)
     shadow_maps = {}
-
+    # shading state
+    lights_packed = pack_lights(lights, slots, settings.exposure)
+    material = pack_material(settings)
+    bias = np.zeros(0, dtype=np.float32)
+    noise = math.radians(settings.jitter_pixel) if plan.pixel_noise else 0.0
+    vertex_rgb = np.zeros((0, 3), dtype=np.float32)
+    color_per_vertex = hair.colors.shape[0] != hair.num_strands
+    opacity_per_vertex = hair.opacity.shape[0] != hair.num_strands
+    # geometry state (what the binning pass fills; empty when nothing is drawn)
     main_view = make_view(scene.camera, width * n, height * n)
+    runs = segment_runs(hair)
+    screen = np.zeros((hair.num_vertices, 4), dtype=np.float32)
+    ntiles = (-(-width // settings.tile_size)) * (-(-height // settings.tile_size))
+    hair_offsets = mesh_offsets = np.zeros(ntiles + 1, dtype=np.int64)
+    hair_items = mesh_items = np.zeros(0, dtype=np.int32)
+    tri_screen = np.zeros((0, 3, 3))
+    tri_corners = tri_normals = tri_colors = np.zeros((0, 3, 3), dtype=np.float32)
+    rgba = np.zeros((height, width, 4), dtype=np.float32)
+    depth = np.full((height, width), np.inf, dtype=np.float32)
+
     for p in plan.passes:
         name = p.name
         with timer(name):
@@ -674,74 +702,122 @@ def render(
                 screen = project_hair(hair, main_view)
             elif name == "strand_jitter":
                 bias = np.empty(hair.num_strands, dtype=np.float32)
-                _shade.strand_bias_kernel(
-                    hair.strand_ids, settings.seed, math.radians(settings.jitter_strand), bias
-                )
+                amount = math.radians(settings.jitter_strand)
+                _shade.strand_bias_kernel(hair.strand_ids, settings.seed, amount, bias)
             elif name.startswith("shadow_map:"):
                 i = int(name.split(":")[1])
-                slot = slots[i]
-                res = settings.shadow_resolution
+                slot, res = slots[i], settings.shadow_resolution
                 lview = make_view(light_camera(lights[i], lo, hi), res, res)
-                smap = render_shadow_map(hair, scene.mesh, lview, settings.tile_size, runs)
                 if smaps.shape[1:] != (res, res):
                     smaps = np.full((num_slots, res, res), np.inf, dtype=np.float32)
-                smaps[slot] = smap
-                shadow_maps[i] = smap
-                light_clip[slot] = lview.clip
-                light_depth_row[slot] = lview.depth_row
+                smaps[slot] = shadow_maps[i] = render_shadow_map(
+                    hair, scene.mesh, lview, settings.tile_size, runs
+                )
+                light_clip[slot], light_depth_row[slot] = lview.clip, lview.depth_row
                 light_params[slot] = shadow_params(lview, settings, plan.absorption)
                 taps[slot] = unit_taps * light_params[slot, _shadow.P_RADIUS]
             elif name.startswith("shadow_vertices:"):
                 slot = slots[int(name.split(":")[1])]
-                _shadow.vertex_visibility_kernel(
-                    hair.points, smaps[slot], light_clip[slot], light_depth_row[slot], light_params[slot], taps[slot],
-                    slot, vertex_vis,
-                )  # fmt: skip
+                shadow = (
+                    smaps[slot],
+                    light_clip[slot],
+                    light_depth_row[slot],
+                    light_params[slot],
+                    taps[slot],
+                )
+                _shadow.vertex_visibility_kernel(hair.points, *shadow, slot, vertex_vis)
             elif name == "vertex_shading":
+                vis = vertex_vis
+                if plan.shadow_eval != "vertex":  # the tail's colours still take per-vertex shadows
+                    vis = np.ones((hair.num_vertices, num_slots), dtype=np.float32)
+                    for slot in range(len(plan.shadow_lights)):
+                        shadow = (
+                            smaps[slot],
+                            light_clip[slot],
+                            light_depth_row[slot],
+                            light_params[slot],
+                            taps[slot],
+                        )
+                        _shadow.vertex_visibility_kernel(hair.points, *shadow, slot, vis)
                 vertex_rgb = np.empty((hair.num_vertices, 3), dtype=np.float32)
-                lights_packed = pack_lights(lights, slots, settings.exposure)
+                scratch = np.ones((_max_threads(), max(len(lights), 1)))
                 _shade.vertex_colors_kernel(
-                    hair.points, hair.tangents, hair.offsets, hair.colors, hair.colors.shape[0] != hair.num_strands,
-                    vertex_vis if plan.shadow_eval == "vertex" else _vertex_vis_pixel(hair, smaps, light_clip,
-                    light_depth_row, light_params, taps, num_slots), bias, main_view.eye(), main_view.persp,
-                    lights_packed, pack_material(settings), np.ones((_max_threads(), max(len(lights), 1))), vertex_rgb,
-                )  # fmt: skip
+                    hair.points,
+                    hair.tangents,
+                    hair.offsets,
+                    hair.colors,
+                    color_per_vertex,
+                    vis,
+                    bias,
+                    main_view.eye(),
+                    main_view.persp,
+                    lights_packed,
+                    material,
+                    scratch,
+                    vertex_rgb,
+                )
             elif name == "bin":
                 ts = settings.tile_size * n
-                if screen is None:
-                    screen = np.zeros((0, 4), dtype=np.float32)
                 hair_offsets, hair_items = bin_segments(hair, runs, screen, main_view, ts, True)
                 tri_screen, tri_corners, tri_normals, tri_colors = clip_triangles(scene.mesh, main_view)
                 mesh_offsets, mesh_items = bin_triangles(tri_screen, main_view, ts)
-                counts["tile_segment_entries"] = len(hair_items)
+                counts["tile_run_entries"] = len(hair_items)
             elif name == "raster":
-                rgba = np.zeros((height, width, 4), dtype=np.float32)
-                depth = np.full((height, width), np.inf, dtype=np.float32)
-                ntiles = (-(-width // settings.tile_size)) * (-(-height // settings.tile_size))
-                if "bin" not in plan.names:
-                    hair_offsets = mesh_offsets = np.zeros(ntiles + 1, dtype=np.int64)
-                    hair_items = mesh_items = np.zeros(0, dtype=np.int32)
-                    screen = np.zeros((0, 4), dtype=np.float32)
-                    tri_screen = np.zeros((0, 3, 3))
-                    tri_corners = tri_normals = tri_colors = np.zeros((0, 3, 3), dtype=np.float32)
-                if "vertex_shading" not in plan.names:
-                    vertex_rgb = np.zeros((0, 3), dtype=np.float32)
-                mode = _raster.MODE_KBUFFER if plan.blending == "kbuffer" else _raster.MODE_ALPHA_TO_COVERAGE
+                kbuffer = plan.blending == "kbuffer"
+                mode = _raster.MODE_KBUFFER if kbuffer else _raster.MODE_ALPHA_TO_COVERAGE
+                scratch = tile_scratch(settings.tile_size, n, settings.kbuffer_size, kbuffer, len(lights))
                 with parallel_chunksize(TILE_CHUNK):
                     _raster.raster_tiles_kernel(
-                        mode, n, settings.kbuffer_size, settings.tile_size, tile_order(ntiles), runs,
-                        hair.segment_start, hair.segment_curve, hair.segment_last, screen, hair.points, hair.widths,
-                        hair.tangents, hair.colors, hair.colors.shape[0] != hair.num_strands, hair.opacity,
-                        hair.opacity.shape[0] != hair.num_strands, hair.strand_ids, main_view.clip,
-                        main_view.depth_row, main_view.params, hair_offsets, hair_items,
-                        tri_screen, tri_corners, tri_normals, tri_colors, mesh_offsets, mesh_items,
-                        vertex_vis, plan.shadow_eval == "pixel", vertex_rgb, bias,
-                        math.radians(settings.jitter_pixel) if plan.pixel_noise else 0.0, settings.seed,
-                        main_view.eye(), pack_lights(lights, slots, settings.exposure), pack_material(settings),
-                        smaps, light_clip, light_depth_row, light_params, taps,
-                        *tile_scratch(settings.tile_size, n, settings.kbuffer_size, plan.blending == "kbuffer", len(lights)),
-                        rgba, depth,
-                    )  # fmt: skip
+                        mode,
+                        n,
+                        settings.kbuffer_size,
+                        settings.tile_size,
+                        tile_order(ntiles),
+                        # hair
+                        runs,
+                        hair.segment_start,
+                        hair.segment_curve,
+                        hair.segment_last,
+                        screen,
+                        hair.points,
+                        hair.widths,
+                        hair.tangents,
+                        hair.colors,
+                        color_per_vertex,
+                        hair.opacity,
+                        opacity_per_vertex,
+                        hair.strand_ids,
+                        main_view.clip,
+                        main_view.depth_row,
+                        main_view.params,
+                        hair_offsets,
+                        hair_items,
+                        # meshes
+                        tri_screen,
+                        tri_corners,
+                        tri_normals,
+                        tri_colors,
+                        mesh_offsets,
+                        mesh_items,
+                        # shading
+                        vertex_vis,
+                        plan.shadow_eval == "pixel",
+                        vertex_rgb,
+                        bias,
+                        noise,
+                        settings.seed,
+                        main_view.eye(),
+                        lights_packed,
+                        material,
+                        smaps,
+                        light_clip,
+                        light_depth_row,
+                        light_params,
+                        taps,
+                        *scratch,
+                        rgba,
+                        depth,
+                    )
             else:  # a pass the plan knows and this function does not: a programming error
                 raise AssertionError(f"unknown pass {name!r}")
     return Framebuffer(
@@ -753,23 +829,6 @@ def render(
         camera=main_view.camera,
         shadow_maps=shadow_maps,
     )
-
-
-def _vertex_vis_pixel(hair, smaps, light_clip, light_depth_row, light_params, taps, num_slots) -> np.ndarray:
-    """Per-vertex visibility for the k-buffer tail when shadows are otherwise looked up per pixel."""
-    out = np.ones((hair.num_vertices, max(num_slots, 1)), dtype=np.float32)
-    for slot in range(num_slots):
-        _shadow.vertex_visibility_kernel(
-            hair.points,
-            smaps[slot],
-            light_clip[slot],
-            light_depth_row[slot],
-            light_params[slot],
-            taps[slot],
-            slot,
-            out,
-        )
-    return out
 
 
 def render_shadow_map(hair: HairPrims, mesh: Mesh, view: View, tile: int, runs=None) -> np.ndarray:
@@ -784,9 +843,23 @@ def render_shadow_map(hair: HairPrims, mesh: Mesh, view: View, tile: int, runs=N
     scratch = [np.empty((_max_threads(), tile * tile), dt) for dt in (np.float32, np.int32, np.float32)]
     with parallel_chunksize(TILE_CHUNK):
         _raster.shadow_depth_tiles_kernel(
-            tile, tile_order(ntiles), runs, screen, hair.points, hair.widths, view.clip, view.depth_row,
-            view.params, hair_offsets, hair_items, tri_screen, mesh_offsets, mesh_items, *scratch, out,
-        )  # fmt: skip
+            tile,
+            tile_order(ntiles),
+            runs,
+            screen,
+            hair.points,
+            hair.widths,
+            view.clip,
+            view.depth_row,
+            view.params,
+            hair_offsets,
+            hair_items,
+            tri_screen,
+            mesh_offsets,
+            mesh_items,
+            *scratch,
+            out,
+        )
     return out
 
 

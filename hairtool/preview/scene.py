@@ -441,7 +441,9 @@ class PreviewSettings:
     tile_size: int = 64  # pixels per screen tile side (and shadow-map texels)
 
     def validated(self) -> PreviewSettings:
-        """Self, after checking every value; raises ValueError naming the field and the rule."""
+        """Self, after checking every value; raises UsageError (exit 2) naming the field and the rule."""
+        from hairtool.errors import UsageError
+
         w, h = self.resolution
         checks = [
             (int(w) >= 1 and int(h) >= 1, "resolution", "must be at least 1 x 1"),
@@ -461,7 +463,7 @@ class PreviewSettings:
         ]
         for ok, name, rule in checks:
             if not ok:
-                raise ValueError(f"PreviewSettings.{name}: {getattr(self, name, '')!r} {rule}")
+                raise UsageError(f"preview setting {name}: {getattr(self, name, '')!r} {rule}")
         return self
 
 
