@@ -688,6 +688,15 @@ def test_empty_scene_renders_the_background_with_only_the_raster_pass():
     np.testing.assert_allclose(fb.over((0.1, 0.2, 0.3))[0, 0], (0.1, 0.2, 0.3), rtol=1e-6)
 
 
+def test_bad_settings_are_usage_errors_naming_the_setting():
+    from hairtool.errors import UsageError
+
+    for bad, name in (({"shadow_taps": 40}, "shadow_taps"), ({"samples": 0}, "samples"),
+                      ({"hair_opacity": float("nan")}, "hair_opacity"), ({"blending": "magic"}, "blending")):  # fmt: skip
+        with pytest.raises(UsageError, match=name):
+            R.render(_plan_scene(), replace(QUIET, **bad))
+
+
 # ------------------------------------------------------------------------------------------
 # the plan
 
