@@ -972,7 +972,7 @@ def test_golden_image_of_a_real_asset(tmp_path, regen_golden):
     report = R.preview(path, tmp_path / "sintel.exr", hair="/Groom/reference_hair", settings=settings)
     assert report["counts"]["strands"] == 11400 and report["counts"]["triangles"] == 5952
     assert_golden(
-        "preview_sintel_lite",
+        "preview_real_asset_bust",
         {"rgba": read_image(tmp_path / "sintel.exr")},
         rtol=0,
         atol=2e-3,
