@@ -91,9 +91,9 @@ def build_scene(hairs: int, segments: int, width: int, height: int, opacity: flo
 def _run(scene, settings):
     from hairtool.preview.render import render
 
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     fb = render(scene, settings)
-    return time.perf_counter() - start, fb
+    return time.perf_counter() - start, time.process_time() - cpu, fb
 
 
 def first_run(args) -> float:
@@ -163,14 +163,23 @@ def main() -> None:
         if only and not any(o in name for o in only):
             continue
         _run(sc, st)  # warm-up (compile or cache load)
-        times, passes = [], []
+        times, cpus, passes = [], [], []
         for _ in range(args.repeat):
-            seconds, fb = _run(sc, st)
+            seconds, cpu, fb = _run(sc, st)
             times.append(seconds)
+            cpus.append(cpu)
             passes.append(dict(fb.timings))
         median = statistics.median(times)
         per_pass = {k: statistics.median(p[k] for p in passes) for k in passes[0]}
-        results.append({"name": name, "seconds": median, "min": min(times), "passes": per_pass})
+        results.append(
+            {
+                "name": name,
+                "seconds": median,
+                "min": min(times),
+                "cpu": statistics.median(cpus),
+                "passes": per_pass,
+            }
+        )
         if args.save and name.startswith("reference"):
             from hairtool.image import write_image
 
@@ -186,14 +195,17 @@ def main() -> None:
         f"{args.size}x{args.size}; {get_num_threads()} threads; median of {args.repeat} warm runs "
         f"(scene build {build_seconds:.2f} s, not counted)\n"
     )
-    print("| configuration | median s | min s | vs reference | slowest passes |")
-    print("| --- | ---: | ---: | ---: | --- |")
+    print("| configuration | median s | min s | vs reference | CPU s (both threads) | slowest passes (s) |")
+    print("| --- | ---: | ---: | ---: | ---: | --- |")
     base = results[0]["seconds"] if results else 1.0
     for r in results:
         top = sorted(r["passes"].items(), key=lambda kv: -kv[1])[:3]
         slow = ", ".join(f"{k} {v:.2f}" for k, v in top)
-        print(f"| {r['name']} | {r['seconds']:.2f} | {r['min']:.2f} | {r['seconds'] - base:+.2f} | {slow} |")
-    print(f"| first run in a fresh process (64x64 scene, two configurations) | {first:.2f} | | | |")
+        print(
+            f"| {r['name']} | {r['seconds']:.2f} | {r['min']:.2f} | {r['seconds'] - base:+.2f} | {r['cpu']:.2f} "
+            f"| {slow} |"
+        )
+    print(f"| first run in a fresh process (64x64 scene, two configurations) | {first:.2f} | | | | |")
 
 
 if __name__ == "__main__":

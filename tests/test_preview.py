@@ -149,7 +149,7 @@ def np_pcf(smap, clip, depth_row, params, taps, p):
             continue
         d = limit - smap[int(fv), int(fu)]
         if d > 0:
-            occluded += 1.0 if sigma <= 0 else 1 - math.exp(-sigma * d)
+            occluded += 1.0 if sigma <= 0 else 1 - math.exp(-min(sigma * d, shadow_kernels.ABSORBED))
     return 1 - occluded / len(taps)
 
 
@@ -307,7 +307,7 @@ def test_absorption_weighted_pcf_weighs_by_depth_behind_the_first_occluder():
     bias = params[shadow_kernels.P_BIAS0]
     for d in (0.25, 1.0, 2.5):
         vis = _pcf(np.array([[1.0, -2.0, -d]]), smap, view, params, offsets)[0]
-        assert vis == pytest.approx(math.exp(-sigma * (d - bias)), rel=1e-6)
+        assert vis == pytest.approx(math.exp(-sigma * (d - bias)), rel=3e-6)
 
 
 def test_pcf_matches_twin_and_taps_are_a_disk():
@@ -324,7 +324,10 @@ def test_pcf_matches_twin_and_taps_are_a_disk():
             np_pcf(smap, view.clip, view.depth_row, params, offsets, p.astype(np.float32).astype(np.float64))
             for p in pts
         ]
-        np.testing.assert_allclose(got, want, atol=1e-12)
+        np.testing.assert_allclose(got, want, atol=1e-12 if sigma == 0 else 3e-6)  # exp_neg: rel. 3e-6
+    x = np.linspace(0, shadow_kernels.ABSORBED, 20001)
+    approx = np.array([shadow_kernels.exp_neg(v) for v in x[::50]])
+    np.testing.assert_allclose(approx, np.exp(-x[::50]), rtol=4e-6)
     for n in (1, 7, 36):
         taps = shadow_kernels.pcf_taps(n)
         assert taps.shape == (n, 2) and (taps[0] == 0).all()

@@ -184,9 +184,11 @@ def segment_frame(x0, y0, x1, y1):
 #: per-sample test decides.
 BAND_MARGIN = 1e-3
 
-#: Reach (samples, across the axis) of a thin ribbon's candidate samples, for the columns scanned: a
-#: tent sample is up to one sample off the axis, which is up to sqrt(2) columns along a steep segment.
-THIN_REACH = 1.5
+#: Reach (in band half-widths) of a thin ribbon's candidate samples beyond its ends, for the columns
+#: scanned: a candidate sample is up to half a sample (box) or one sample (tent) off the axis, which is up
+#: to stretch <= sqrt(2) times that along a steep segment.
+THIN_REACH_BOX = 0.75
+THIN_REACH_TENT = 1.5
 
 
 @njit(**INLINE)
@@ -403,6 +405,16 @@ def raster_triangles_in_tile(
                     tri_id[s_idx] = f
                     bary1[s_idx] = b1
                     bary2[s_idx] = b2
+
+
+@njit(**INLINE)
+def farthest_depth(zbuf, ns):
+    """The largest depth of zbuf[:ns] (+inf as soon as one sample is empty): any segment wholly
+    behind it is hidden at every sample of the tile."""
+    zmax = 0.0
+    for s in range(ns):
+        zmax = max(zmax, zbuf[s])
+    return zmax
 
 
 # ---------------------------------------------------------------------------------------- resolve helpers
@@ -760,6 +772,7 @@ def raster_tiles_kernel(
     far = view[V_FAR]
     kbuffer = mode == MODE_KBUFFER
     kcap = kmax if kbuffer else 1
+    thin_reach = THIN_REACH_TENT if kbuffer else THIN_REACH_BOX
     rot_scale = n2 / 9007199254740992.0  # 53-bit hash -> [0, n2)
     lut_div = s_lut[0]  # sample offset in a tile -> pixel offset, and sample index in its pixel
     lut_mod = s_lut[1]
@@ -824,6 +837,8 @@ def raster_tiles_kernel(
                 mesh_b1,
                 mesh_b2,
             )
+        # where meshes cover the whole tile, hair behind their farthest depth is hidden everywhere
+        occluder = farthest_depth(mesh_z, ns)
         # ---- hair fragments
         for it in range(hair_offsets[t], hair_offsets[t + 1]):
             run = hair_items[it]
@@ -833,7 +848,7 @@ def raster_tiles_kernel(
                 ok, x0, y0, z0, w0, x1, y1, z1, w1, ta, tb = segment_screen(
                     a, screen, points, widths, clip, depth_row, view
                 )
-                if ok == 0.0:
+                if ok == 0.0 or min(z0, z1) > occluder:
                     continue
                 h = footprint_half_width(w0, w1, True)
                 if (
@@ -868,7 +883,7 @@ def raster_tiles_kernel(
                     # the major axis of each segment
                     # the candidate samples lie up to a sample off the axis (tent), so up to
                     # stretch <= sqrt(2) columns beyond the ends along it: THIN_REACH covers that
-                    first_u, last_u = major_range(x_major, x0, y0, x1, y1, nx, ny, THIN_REACH, lo_u, hi_u)
+                    first_u, last_u = major_range(x_major, x0, y0, x1, y1, nx, ny, thin_reach, lo_u, hi_u)
                     slope = dv / du
                     for iu in range(first_u, last_u + 1):
                         vc = vv0 + (iu + 0.5 - uu0) * slope
@@ -1156,6 +1171,7 @@ def shadow_depth_tiles_kernel(
                 s_bary[tid],
                 s_bary[tid],
             )
+        occluder = farthest_depth(zbuf, ns)  # hair behind a mesh covering the tile cannot lower it
         for it in range(hair_offsets[t], hair_offsets[t + 1]):
             run = hair_items[it]
             for j in range(runs[run, 2]):
@@ -1163,7 +1179,7 @@ def shadow_depth_tiles_kernel(
                 ok, x0, y0, z0, w0, x1, y1, z1, w1, _ta, _tb = segment_screen(
                     a, screen, points, widths, clip, depth_row, view
                 )
-                if ok == 0.0:
+                if ok == 0.0 or min(z0, z1) > occluder:
                     continue
                 h = footprint_half_width(w0, w1, False)
                 if (
@@ -1187,7 +1203,7 @@ def shadow_depth_tiles_kernel(
                     uu0, vv0, du, dv = y0, x0, dy, dx
                 if max(w0, w1) <= 1.0:
                     # at most a texel wide: a one-texel line, the texel holding the axis in every column
-                    first_u, last_u = major_range(x_major, x0, y0, x1, y1, nx, ny, THIN_REACH, lo_u, hi_u)
+                    first_u, last_u = major_range(x_major, x0, y0, x1, y1, nx, ny, THIN_REACH_BOX, lo_u, hi_u)
                     slope = dv / du
                     for iu in range(first_u, last_u + 1):
                         iv = int(math.floor(vv0 + (iu + 0.5 - uu0) * slope))

@@ -8,7 +8,8 @@ PCF: a point p projects to texel coordinates (u, v) and light depth z. Each of t
 offsets (a Vogel disk of radius ``radius`` texels, centre first) reads one texel's occluder depth
 z_occ; the tap is occluded when ``d = z - z_occ - bias > 0``. Plain PCF counts occluded taps;
 absorption-weighted PCF (translucent hair) weighs each by ``1 - exp(-sigma_a d)``, d the depth
-behind the first occluder. Visibility = 1 - (weighted occluded taps) / taps, in [0, 1]. A point
+behind the first occluder (sigma_a d clamped at ``ABSORBED``; exp by :func:`exp_neg`).
+Visibility = 1 - (weighted occluded taps) / taps, in [0, 1]. A point
 outside the map, or behind no occluder, is lit.
 
 ``params`` (PARAM_FIELDS,) float64 per light: [1 perspective / 0 orthographic, constant bias,
@@ -35,6 +36,9 @@ KERNEL = {"cache": True, "parallel": True, "error_model": "numpy", "_nrt": False
 PARAM_FIELDS = 5
 P_PERSP, P_BIAS0, P_BIAS1, P_RADIUS, P_SIGMA = range(PARAM_FIELDS)
 
+#: sigma_a * depth past which an absorption-weighted tap counts as fully occluded (exp(-9) = 1.2e-4).
+ABSORBED = 9.0
+
 #: Golden angle (radians) of the Vogel disk.
 GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))
 
@@ -56,6 +60,36 @@ def pcf_taps(taps: int) -> np.ndarray:
     return out
 
 
+#: 2^-k for k = 0..63 (a table: ``math.ldexp`` costs more than the whole polynomial).
+_INV_POW2 = np.array([2.0**-k for k in range(64)])
+
+
+@njit(**INLINE)
+def exp_neg(x):
+    """exp(-x) for 0 <= x <= ABSORBED, to a relative 3e-6: 2^-k * 2^-f, with 2^-f on [0, 1) by its
+    Taylor polynomial of degree 7 (libm exp plus the branch it needs cost ~3x more in the PCF loop)."""
+    y = x * 1.4426950408889634
+    k = int(y)
+    f = y - k
+    p = 1.0 + f * (
+        -0.6931471805599453
+        + f
+        * (
+            0.2402265069591007
+            + f
+            * (
+                -0.05550410866482158
+                + f
+                * (
+                    0.009618129107628477
+                    + f * (-0.0013333558146428443 + f * (0.00015403530393381606 - f * 1.525273380405984e-05))
+                )
+            )
+        )
+    )
+    return p * _INV_POW2[k]
+
+
 @njit(**INLINE)
 def pcf_visibility(smap, clip, depth_row, params, taps, px, py, pz):
     """Visibility in [0, 1] of world point p from one light (see the module docstring)."""
@@ -71,15 +105,26 @@ def pcf_visibility(smap, clip, depth_row, params, taps, px, py, pz):
         v = (1.0 - cy / cw) * 0.5 * res
         limit = depth - (params[P_BIAS0] + params[P_BIAS1] * depth)
         sigma = params[P_SIGMA]
-        for k in range(ntaps):
-            fu = u + taps[k, 0]
-            fv = v + taps[k, 1]
-            if fu < 0.0 or fv < 0.0 or fu >= res or fv >= res:
-                continue
-            # d = depth - bias - z_occ: how far behind the first occluder
-            d = limit - smap[int(fv), int(fu)]
-            if d > 0.0:
-                occluded += 1.0 if sigma <= 0.0 else 1.0 - math.exp(-sigma * d)
+        if sigma <= 0.0:
+            # plain PCF: count the occluded taps
+            for k in range(ntaps):
+                fu = u + taps[k, 0]
+                fv = v + taps[k, 1]
+                if fu < 0.0 or fv < 0.0 or fu >= res or fv >= res:
+                    continue
+                # d = depth - bias - z_occ: how far behind the first occluder
+                if limit - smap[int(fv), int(fu)] > 0.0:
+                    occluded += 1.0
+        else:
+            # absorption-weighted: 1 - exp(-sigma_a d) per tap, branch-free (d <= 0 weighs 0); past
+            # sigma_a d = ABSORBED the weight is 1 - exp(-ABSORBED) = 0.99988
+            for k in range(ntaps):
+                fu = u + taps[k, 0]
+                fv = v + taps[k, 1]
+                if fu < 0.0 or fv < 0.0 or fu >= res or fv >= res:
+                    continue
+                x = min(sigma * max(limit - smap[int(fv), int(fu)], 0.0), ABSORBED)
+                occluded += 1.0 - exp_neg(x)
     return 1.0 - occluded / ntaps
 
 
