@@ -238,16 +238,19 @@ class Interpolator:
                 group_names=guides.group_names,
             )
         dt = self.dtype
-        shapes = guide_shapes(guides, s_count, b.guide_root_normal, b.guide_root_tangent, dtype=dt)
+        # the few hundred guide and centre shapes, and the tables, are float64 whatever the output
+        # type: the kernel then does its arithmetic in float64 and rounds once on store (faster
+        # than float32 arithmetic mixed with float64 scalars, and more accurate)
+        shapes = guide_shapes(guides, s_count, b.guide_root_normal, b.guide_root_tangent, dtype=np.float64)
         centres = self._centres(shapes, clump_offsets)
         s = np.linspace(0.0, 1.0, s_count)
-        profile = _ramp(recipe["clumps"]["radius_profile"], s).astype(dt)
+        profile = _ramp(recipe["clumps"]["radius_profile"], s)
         dev = recipe["deviations"]
-        envelope = (s ** dev["power"]).astype(dt)
+        envelope = s ** dev["power"]
         modes = b.deviation.shape[1]
-        modes_table = np.sin((np.arange(modes)[:, None] + 0.5) * np.pi * s[None, :]).astype(dt)
+        modes_table = np.sin((np.arange(modes)[:, None] + 0.5) * np.pi * s[None, :])
         w = recipe["widths"]
-        width_profile = (1.0 + (w["tip_ratio"] - 1.0) * s ** w["taper_power"]).astype(dt)
+        width_profile = 1.0 + (w["tip_ratio"] - 1.0) * s ** w["taper_power"]
         width_root = w["root"] * 1e-3 / self.meters_per_unit  # millimetres -> scene units
 
         per_child = self._per_child(s_count, children)
@@ -256,7 +259,7 @@ class Interpolator:
         out_widths = np.empty((n, s_count), dt)
         step = chunk or recipe["output"].get("chunk_children", 100_000)
         mult = np.broadcast_to(np.asarray(width_multiplier, dt), (n,))
-        frame0 = np.ascontiguousarray(_frame_at_root(centres, np.arange(len(centres.points))), dt)
+        frame0 = np.ascontiguousarray(_frame_at_root(centres, np.arange(len(centres.points))))
         for start in range(0, n, step):
             sl = slice(start, min(start + step, n))
             interpolate_kernel(
@@ -279,8 +282,8 @@ class Interpolator:
                 per_child["deviation"][sl],
                 envelope,
                 modes_table,
-                shapes.lengths.astype(dt),
-                dt(width_root),
+                shapes.lengths.astype(np.float64),
+                float(width_root),
                 np.ascontiguousarray(per_child["width_scale"][sl] * mult[sl], dt),
                 width_profile,
                 out_points[sl],

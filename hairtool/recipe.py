@@ -38,9 +38,10 @@ import jsonschema
 from jsonschema.protocols import Validator
 
 from hairtool.errors import InputError, UsageError
+from hairtool.resources import schemas_dir
 
-#: Where the schema lives (the repository's ``schemas/`` folder, beside the package).
-SCHEMA_PATH = Path(__file__).resolve().parent.parent / "schemas" / "recipe.schema.json"
+#: Where the schema lives (the repository's ``schemas/`` folder, or its copy in a wheel).
+SCHEMA_PATH = schemas_dir() / "recipe.schema.json"
 
 #: What an error names as the file when there is none (all defaults, or overrides only).
 DEFAULTS_SOURCE = "<default recipe>"

@@ -134,6 +134,17 @@ def test_kernel_matches_numpy_twin():
     want_p, want_w = kernel_twin(*args)
     np.testing.assert_allclose(out_p, want_p, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(out_w, want_w, rtol=1e-12)
+    # the types the Interpolator passes: float64 shapes and tables, float32 per-child data and outputs
+    per_child = {8, 9, 11, 12, 15, 16, 21}
+    mixed = [a.astype(np.float32) if i in per_child else a for i, a in enumerate(args)]
+    out_p32 = np.empty((n, s, 3), np.float32)
+    out_w32 = np.empty((n, s), np.float32)
+    interpolate_kernel(*mixed, out_p32, out_w32)
+    want_p, want_w = kernel_twin(
+        *(a.astype(np.float64) if i in per_child else a for i, a in enumerate(mixed))
+    )
+    np.testing.assert_allclose(out_p32, want_p, rtol=1e-6, atol=1e-5 * np.abs(want_p).max())
+    np.testing.assert_allclose(out_w32, want_w, rtol=1e-6)
 
 
 def test_child_with_weights_100_and_no_offset_reproduces_its_guide(sample):

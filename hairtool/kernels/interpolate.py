@@ -44,8 +44,15 @@ def interpolate_kernel(
     deviation (N,M,2), envelope (S,) = s^power, modes_table (M,S), guide_length (G,).
     width_root scalar, width_scale (N,), width_profile (S,). out_points (N,S,3), out_widths (N,S).
 
-    The deviation term is linear in the blended frame, so it is added per guide (weighted),
-    which keeps every inner loop a contiguous pass over one guide's S samples.
+    Per child and sample, with alpha the combination, m_j = w_j (1 - alpha) and (du, dv) the
+    deviation at s, the point is
+
+        sum_j [ m_j p_j + m_j o_t,j T_j + (m_j o_n,j + w_j du) N_j + (m_j o_b,j + w_j dv) B_j ]
+        + alpha (c + r (u N_c + v B_c) + delta)
+
+    so the per-sample scalars are formed once and each axis is 15 multiply-adds. The arithmetic is
+    in the type of the shapes (the caller passes float64 shapes, a few hundred curves, with float32
+    per-child data and outputs: mixing float32 loads with float64 scalars costs more than either).
     """
     n_children = out_points.shape[0]
     n_samples = out_points.shape[1]
@@ -53,59 +60,64 @@ def interpolate_kernel(
     for c in nb.prange(n_children):
         out = out_points[c]
         alpha = combination[c]
+        beta = 1.0 - alpha
+        g0, g1, g2 = child_guides[c, 0], child_guides[c, 1], child_guides[c, 2]
+        w0, w1, w2 = child_weights[c, 0], child_weights[c, 1], child_weights[c, 2]
         # the child's length: the weighted guide lengths
-        length = 0.0
-        for j in range(3):
-            length += child_weights[c, j] * guide_length[child_guides[c, j]]
-        for s in range(n_samples):
-            out[s, 0] = 0.0
-            out[s, 1] = 0.0
-            out[s, 2] = 0.0
-        # multi-strand (weight 1 - alpha) and deviations (weight 1), one guide at a time
-        for j in range(3):
-            w = child_weights[c, j]
-            if w == 0.0:
-                continue
-            g = child_guides[c, j]
-            p, t, n, b = guide_p[g], guide_t[g], guide_n[g], guide_b[g]
-            ot = child_offsets[c, j, 0]
-            on = child_offsets[c, j, 1]
-            ob = child_offsets[c, j, 2]
-            wm = w * (1.0 - alpha)
-            for s in range(n_samples):
-                du = 0.0
-                dv = 0.0
-                for m in range(n_modes):
-                    du += deviation[c, m, 0] * modes_table[m, s]
-                    dv += deviation[c, m, 1] * modes_table[m, s]
-                e = w * envelope[s] * length
-                du *= e
-                dv *= e
-                for a in range(3):
-                    out[s, a] += (
-                        wm * (p[s, a] + ot * t[s, a] + on * n[s, a] + ob * b[s, a])
-                        + du * n[s, a]
-                        + dv * b[s, a]
-                    )
-        # clump: centre curve + 2D offset in the centre's frame, scaled by the radius profile
-        if alpha != 0.0:
-            k = child_clump[c]
-            cp, cn, cb = clump_p[k], clump_n[k], clump_b[k]
-            ux = clump_uv[c, 0]
-            uy = clump_uv[c, 1]
-            f = clump_frame0[k]
-            dx = clump_delta_local[c, 0]
-            dy = clump_delta_local[c, 1]
-            dz = clump_delta_local[c, 2]
-            d0 = dx * f[0, 0] + dy * f[1, 0] + dz * f[2, 0]
-            d1 = dx * f[0, 1] + dy * f[1, 1] + dz * f[2, 1]
-            d2 = dx * f[0, 2] + dy * f[1, 2] + dz * f[2, 2]
-            for s in range(n_samples):
-                r = profile[s]
-                out[s, 0] += alpha * (cp[s, 0] + r * (ux * cn[s, 0] + uy * cb[s, 0]) + d0)
-                out[s, 1] += alpha * (cp[s, 1] + r * (ux * cn[s, 1] + uy * cb[s, 1]) + d1)
-                out[s, 2] += alpha * (cp[s, 2] + r * (ux * cn[s, 2] + uy * cb[s, 2]) + d2)
-        # widths
+        length = w0 * guide_length[g0] + w1 * guide_length[g1] + w2 * guide_length[g2]
+        m0, m1, m2 = w0 * beta, w1 * beta, w2 * beta
+        p0, t0, n0, b0 = guide_p[g0], guide_t[g0], guide_n[g0], guide_b[g0]
+        p1, t1, n1, b1 = guide_p[g1], guide_t[g1], guide_n[g1], guide_b[g1]
+        p2, t2, n2, b2 = guide_p[g2], guide_t[g2], guide_n[g2], guide_b[g2]
+        off = child_offsets[c]
+        mt0, mt1, mt2 = m0 * off[0, 0], m1 * off[1, 0], m2 * off[2, 0]
+        mn0, mn1, mn2 = m0 * off[0, 1], m1 * off[1, 1], m2 * off[2, 1]
+        mb0, mb1, mb2 = m0 * off[0, 2], m1 * off[1, 2], m2 * off[2, 2]
+        # clump: centre curve + 2D offset in the centre's frame x radius profile + root correction
+        k = child_clump[c]
+        cp, cn, cb = clump_p[k], clump_n[k], clump_b[k]
+        ux = alpha * clump_uv[c, 0]
+        uy = alpha * clump_uv[c, 1]
+        f = clump_frame0[k]
+        dx, dy, dz = clump_delta_local[c, 0], clump_delta_local[c, 1], clump_delta_local[c, 2]
+        d0 = alpha * (dx * f[0, 0] + dy * f[1, 0] + dz * f[2, 0])
+        d1 = alpha * (dx * f[0, 1] + dy * f[1, 1] + dz * f[2, 1])
+        d2 = alpha * (dx * f[0, 2] + dy * f[1, 2] + dz * f[2, 2])
+        dev = deviation[c]
         ws = width_root * width_scale[c]
         for s in range(n_samples):
+            du = 0.0
+            dv = 0.0
+            for m in range(n_modes):
+                du += dev[m, 0] * modes_table[m, s]
+                dv += dev[m, 1] * modes_table[m, s]
+            e = envelope[s] * length
+            du *= e
+            dv *= e
+            cn0, cn1, cn2 = mn0 + w0 * du, mn1 + w1 * du, mn2 + w2 * du
+            cb0, cb1, cb2 = mb0 + w0 * dv, mb1 + w1 * dv, mb2 + w2 * dv
+            r = profile[s]
+            ru = r * ux
+            rv = r * uy
+            for a in range(3):
+                out[s, a] = (
+                    m0 * p0[s, a]
+                    + mt0 * t0[s, a]
+                    + cn0 * n0[s, a]
+                    + cb0 * b0[s, a]
+                    + m1 * p1[s, a]
+                    + mt1 * t1[s, a]
+                    + cn1 * n1[s, a]
+                    + cb1 * b1[s, a]
+                    + m2 * p2[s, a]
+                    + mt2 * t2[s, a]
+                    + cn2 * n2[s, a]
+                    + cb2 * b2[s, a]
+                    + alpha * cp[s, a]
+                    + ru * cn[s, a]
+                    + rv * cb[s, a]
+                )
+            out[s, 0] += d0
+            out[s, 1] += d1
+            out[s, 2] += d2
             out_widths[c, s] = ws * width_profile[s]

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from pxr import Plug, Usd
 
+from hairtool.resources import schemas_dir
+
 #: The folder holding plugInfo.json and generatedSchema.usda (the repo's ``schemas/hairtool``).
-SCHEMA_DIR = Path(__file__).resolve().parents[2] / "schemas" / "hairtool"
+SCHEMA_DIR = schemas_dir() / "hairtool"
 
 BAKE_API = "HairtoolBakeAPI"
 CHILDREN_API = "HairtoolChildrenAPI"
