@@ -32,7 +32,7 @@ from hairtool.geometry import (
     rotation_minimizing_frames,
     tessellate,
 )
-from hairtool.kernels.interpolate import interpolate_kernel
+from hairtool.kernels.interpolate import interpolate_kernel, pad_lanes
 
 
 @dataclass(frozen=True, eq=False)
@@ -260,9 +260,9 @@ class Interpolator:
         step = chunk or recipe["output"].get("chunk_children", 100_000)
         mult = np.broadcast_to(np.asarray(width_multiplier, dt), (n,))
         frame0 = np.ascontiguousarray(_frame_at_root(centres, np.arange(len(centres.points))))
-        for start in range(0, n, step):
-            sl = slice(start, min(start + step, n))
-            interpolate_kernel(
+        lanes = [
+            pad_lanes(a)
+            for a in (
                 shapes.points,
                 shapes.tangents,
                 shapes.normals,
@@ -270,6 +270,12 @@ class Interpolator:
                 centres.points,
                 centres.normals,
                 centres.binormals,
+            )
+        ]
+        for start in range(0, n, step):
+            sl = slice(start, min(start + step, n))
+            interpolate_kernel(
+                *lanes,
                 per_child["guide_indices"][sl],
                 per_child["guide_weights"][sl],
                 per_child["child_offsets"][sl],
