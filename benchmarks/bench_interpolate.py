@@ -9,8 +9,9 @@ sample, all modes on; ``hairtool bake`` of 100k children end to end (USD write i
 from __future__ import annotations
 
 import argparse
+import json
 import os
-import re
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -86,46 +87,121 @@ def main() -> None:
     print("\n(the full sweep of every knob: `hairtool bench`)")
 
     if args.million:
-        print("\n## 1M children x 32 points: `hairtool bake`, peak memory\n")
-        with tempfile.TemporaryDirectory() as tmp:
-            path = os.path.join(tmp, "s.usda")
-            write_groom(path, groom)
-            out = os.path.join(tmp, "million.usdc")
+        million(groom)
+
+
+#: (children, chunk_children) of the --million runs: the first holds the whole level in one prim
+#: (chunk_children >= children: the layout of small grooms, and of every groom before chunked
+#: output); then the chunk size at 1M children; then the groom size at a fixed chunk
+MILLION_RUNS = [
+    (1_000_000, 1_000_000),
+    (1_000_000, 250_000),
+    (1_000_000, 100_000),
+    (1_000_000, 50_000),
+    (250_000, 100_000),
+    (500_000, 100_000),
+]
+
+#: One bake in a fresh process (``api.bake``, what ``hairtool bake`` runs). Prints JSON: the report's
+#: counts and timings and three memory figures (KiB) read from /proc/self/status: ``rss`` when the
+#: hair starts (groom, bake data and maps in memory: the O(children) part no chunking removes),
+#: ``peak_before`` the peak up to then (the bake), ``peak_after`` the peak from then to the end
+#: (interpolation and USD write of guides, scalp, bake data and hair). VmHWM is reset in between
+#: through /proc/self/clear_refs, which also resets what ``/usr/bin/time`` and ``ru_maxrss`` would
+#: report, so the process peak is max(peak_before, peak_after).
+_PROBE = """
+import json, sys
+from hairtool import api
+
+def kib(key):
+    for line in open("/proc/self/status"):
+        if line.startswith(key + ":"):
+            return int(line.split()[1])
+
+state, hair_levels = {}, api._hair_levels
+
+def probed(*args, **kwargs):
+    state["rss"], state["peak_before"] = kib("VmRSS"), kib("VmHWM")
+    with open("/proc/self/clear_refs", "w") as f:
+        f.write("5")
+    return hair_levels(*args, **kwargs)
+
+api._hair_levels = probed
+groom, out, children, chunk = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
+level = {"fraction": 1.0, "points": 32, "width_scale": 1.0, "distance": 0.0}
+report = api.bake(groom, out, overrides={"children.count": children, "output.points_per_child": 32,
+                                         "output.chunk_children": chunk, "lod": [level]})
+print(json.dumps({"counts": report.counts, "timings": report.timings, "peak_after": kib("VmHWM"), **state}))
+"""
+
+
+def million(groom) -> None:
+    """A bake of up to 1M children x 32 points (one LOD level), each in a fresh process: wall time
+    and peak RSS against chunk size and against groom size."""
+    from hairtool.usd import write_groom
+
+    print("\n## 1M children x 32 points: `hairtool bake`, peak memory against chunk size\n")
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "s.usda")
+        write_groom(path, groom)
+        for children, chunk in MILLION_RUNS:
+            out = os.path.join(tmp, f"m_{children}_{chunk}.usdc")
             t0 = time.perf_counter()
+            args = [path, out, str(children), str(chunk)]
             proc = subprocess.run(
-                [
-                    "/usr/bin/time",
-                    "-v",
-                    sys.executable,
-                    "-m",
-                    "hairtool",
-                    "bake",
-                    path,
-                    "-o",
-                    out,
-                    "--children",
-                    "1000000",
-                    "--set",
-                    "output.points_per_child=32",
-                    "--set",
-                    "lod=[{fraction=1.0, points=32, width_scale=1.0, distance=0.0}]",
-                ],
+                [sys.executable, "-c", _PROBE, *args],
                 check=True,
                 capture_output=True,
                 text=True,
                 cwd=REPO,
             )
             wall = time.perf_counter() - t0
-            peak = (
-                int(re.search(r"Maximum resident set size \(kbytes\): (\d+)", proc.stderr).group(1)) / 2**20
+            report = json.loads(proc.stdout.strip().splitlines()[-1])
+            peak = max(report["peak_before"], report["peak_after"])
+            layers = report["counts"].get("hair_layers", 0)
+            hair = os.path.join(tmp, f"m_{children}_{chunk}_hair")
+            size = os.path.getsize(out) + sum(
+                os.path.getsize(os.path.join(hair, f)) for f in (os.listdir(hair) if layers else [])
             )
-            print(
-                table(
-                    ["children", "points", "wall s", "peak RSS GiB", "file MB"],
-                    [[1_000_000, 32_000_000, round(wall, 1), round(peak, 2), os.path.getsize(out) // 2**20]],
-                )
+            rows.append(
+                [
+                    children,
+                    chunk,
+                    f"{layers} chunk layers" if layers else "one prim",
+                    round(wall, 1),
+                    round(report["timings"]["interpolate"] + report["timings"]["write"], 1),
+                    round(peak / 2**20, 2),
+                    round(report["peak_before"] / 2**20, 2),
+                    round(report["rss"] / 2**20, 2),
+                    round((report["peak_after"] - report["rss"]) / 2**20, 2),
+                    size // 2**20,
+                ]
             )
-
-
-if __name__ == "__main__":
-    main()
+            for name in os.listdir(tmp):  # keep the disk use to one run's
+                if name.startswith("m_"):
+                    full = os.path.join(tmp, name)
+                    shutil.rmtree(full) if os.path.isdir(full) else os.unlink(full)
+    print(
+        table(
+            [
+                "children",
+                "chunk_children",
+                "hair layout",
+                "wall s",
+                "interpolate + write s",
+                "peak RSS GiB",
+                "peak of the bake GiB",
+                "RSS after the bake GiB",
+                "interpolate + write peak above it GiB",
+                "files MB",
+            ],
+            rows,
+        )
+    )
+    print(
+        "\npeak RSS: the whole process; peak of the bake: up to the end of the bake and maps; RSS "
+        "after the bake: groom, bake data and maps in memory (O(children)); interpolate + write peak: "
+        "the most the hair's interpolation and the USD write add on top (bounded by chunk_children "
+        "once chunked, plus the output layer's copy of the bake data)."
+    )

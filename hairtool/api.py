@@ -8,7 +8,10 @@ True
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import os
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -221,40 +224,50 @@ def bake(
             density_map = maps_written[0]
     baked = type(baked)(**{**baked.__dict__, "recipe": recorded})
 
-    with stages.stage("interpolate", f"interpolating {baked.num_children} children"):
-        from hairtool.interpolate import Interpolator
-        from hairtool.lod import interpolate_levels
+    from hairtool.interpolate import Interpolator
+    from hairtool.usd.hair_io import HairFiles, write_hair
 
-        interpolator = Interpolator(baked, groom.guides, recorded, groom.meters_per_unit)
-        levels = interpolate_levels(interpolator)
-    report.counts["levels"] = [
-        {"strands": int(lv.widths.shape[0]), "points": int(lv.widths.size)} for lv in levels
-    ]
+    interpolator = Interpolator(baked, groom.guides, recorded, groom.meters_per_unit)
+    levels, chunk_children = _hair_levels(
+        interpolator, stages, f"interpolating {baked.num_children} children"
+    )
+    report.counts["levels"] = _level_counts(interpolator)
+    root = _root_of(list(groom.guides.group_names))
 
-    def author(stage) -> list[str]:
-        from hairtool.usd.hair_io import write_hair
+    with HairFiles(out) as files:
 
-        root = _root_of(list(groom.guides.group_names))
-        bake_prim = write_bake(
-            stage,
-            root,
-            baked,
-            list(groom.guides.group_names),
-            list(groom.scalp.mesh_names),
-            density_map=os.path.basename(density_map),
-        )
-        return [bake_prim, *write_hair(stage, root, levels, recorded["output"]["curve_type"])]
+        def author(stage) -> list[str]:
+            bake_prim = write_bake(
+                stage,
+                root,
+                baked,
+                list(groom.guides.group_names),
+                list(groom.scalp.mesh_names),
+                density_map=os.path.basename(density_map),
+            )
+            hair = write_hair(
+                stage,
+                root,
+                levels,
+                recorded["output"]["curve_type"],
+                chunk_children=chunk_children,
+                files=files,
+            )
+            files.commit()  # last: the output layer is saved and renamed next
+            return [bake_prim, *hair]
 
-    with stages.stage("write", f"writing {out}"):
-        report.written = write_groom(
-            out,
-            groom,
-            scalp_face_primvars={
-                "hairtool:density": baked.density,
-                "hairtool:combination": baked.combination_face,
-            },
-            extra=author,
-        )
+        with _write_stage(stages, f"writing {out}"):
+            report.written = write_groom(
+                out,
+                groom,
+                scalp_face_primvars={
+                    "hairtool:density": baked.density,
+                    "hairtool:combination": baked.combination_face,
+                },
+                extra=author,
+            )
+    report.counts["hair_layers"] = len(files.layers)
+    report.written += [os.path.join(files.final, name) for name in files.layers]
     report.written += maps_written
     report.counts["children"] = baked.num_children
     report.counts["clumps"] = int(len(baked.clump_position))
@@ -294,10 +307,9 @@ def interpolate(
     prims (same paths and vertex counts).
     """
     from hairtool.interpolate import Interpolator
-    from hairtool.lod import interpolate_levels
     from hairtool.usd import read_guide_points, write_groom
     from hairtool.usd.bake_io import read_bake
-    from hairtool.usd.hair_io import write_hair
+    from hairtool.usd.hair_io import HairFiles, write_hair
     from hairtool.usd.read import open_stage
 
     stages = stages or Stages(show=False)
@@ -328,21 +340,143 @@ def interpolate(
                 guides = pose.guides
         report.counts["frames"] = len(by_time) if by_time else 1
     interpolator = Interpolator(baked_data, groom.guides, baked_data.recipe, groom.meters_per_unit)
-    with stages.stage("interpolate", "interpolating"):
-        if by_time is None and guides is not groom.guides:
-            levels = interpolate_levels(interpolator, {0.0: guides.points})
-            for lv in levels:  # one static pose
-                lv.points = next(iter(lv.points.values()))
-        else:
-            levels = interpolate_levels(interpolator, by_time)
-    report.counts["levels"] = [
-        {"strands": int(lv.widths.shape[0]), "points": int(lv.widths.size)} for lv in levels
-    ]
+    pose = guides.points if by_time is None and guides is not groom.guides else None
+    levels, chunk_children = _hair_levels(interpolator, stages, "interpolating", by_time, pose)
+    report.counts["levels"] = _level_counts(interpolator)
 
-    def author(stage) -> list[str]:
-        return write_hair(stage, _root_of(guide_paths), levels, baked_data.recipe["output"]["curve_type"])
+    with HairFiles(output) as files:
 
-    with stages.stage("write", f"writing {os.fspath(output)}"):
-        report.written = write_groom(output, groom, points_by_time=by_time, guides=guides, extra=author)
+        def author(stage) -> list[str]:
+            hair = write_hair(
+                stage,
+                _root_of(guide_paths),
+                levels,
+                baked_data.recipe["output"]["curve_type"],
+                chunk_children=chunk_children,
+                files=files,
+            )
+            files.commit()  # last: the output layer is saved and renamed next
+            return hair
+
+        with _write_stage(stages, f"writing {os.fspath(output)}"):
+            report.written = write_groom(output, groom, points_by_time=by_time, guides=guides, extra=author)
+    report.counts["hair_layers"] = len(files.layers)
+    report.written += [os.path.join(files.final, name) for name in files.layers]
     report.timings = dict(stages.timings)
     return report
+
+
+#: The :class:`hairtool.bake.Bake` fields with one row per child (its docstring's "child arrays").
+_CHILD_FIELDS = (
+    "root_face",
+    "root_bary",
+    "root_uv",
+    "root_position",
+    "root_normal",
+    "root_tangent",
+    "group",
+    "guide_indices",
+    "guide_weights",
+    "clump_id",
+    "clump_offset",
+    "combination",
+    "deviation",
+    "width_scale",
+    "stray",
+    "lod_rank",
+    "lod_density",
+    "lod_width",
+)
+
+
+def _children_of(bake, children: np.ndarray):
+    """The bake of ``children`` (sorted indices) only, same guides, clumps and maps: what one chunk
+    interpolates. A contiguous run (a full level's chunk) is a view, not a copy."""
+    rows = children
+    if len(children) and children[-1] - children[0] + 1 == len(children):
+        rows = slice(int(children[0]), int(children[-1]) + 1)
+    picked = {name: getattr(bake, name) for name in _CHILD_FIELDS}
+    return dataclasses.replace(
+        bake, **{name: None if values is None else values[rows] for name, values in picked.items()}
+    )
+
+
+def _hair_levels(
+    interpolator,
+    stages: Stages,
+    description: str,
+    by_time: dict | None = None,
+    pose: np.ndarray | None = None,
+) -> tuple[list, int]:
+    """The LOD levels to write, and ``[output].chunk_children``.
+
+    Where every level has at most ``chunk_children`` children, the levels are interpolated here
+    (stage "interpolate") and written whole. Otherwise they are :class:`LevelSource` s that
+    :func:`hairtool.usd.hair_io.write_hair` interpolates chunk by chunk while it writes, each
+    chunk dropped once its layer is saved (their time still counts under "interpolate"). A chunk
+    is interpolated by an :class:`~hairtool.interpolate.Interpolator` of its own children only, so
+    the interpolator's per-child tables (and their float64 temporaries) are the chunk's size too;
+    every child's result is its own (the kernel runs per child), so the values are the same.
+    ``by_time``: {time code: (P, 3) guide points}, one time sample each; ``pose``: one static
+    pose; neither: the rest pose.
+    """
+    from hairtool.interpolate import Interpolator
+    from hairtool.lod import level_primvars, plan_levels
+    from hairtool.usd.hair_io import HairLevel, LevelSource
+
+    bake = interpolator.bake
+    chunk_children = int(interpolator.recipe["output"].get("chunk_children", 100_000))
+
+    def source(plan) -> LevelSource:
+        def make(start: int, stop: int) -> HairLevel:
+            children = plan.children[start:stop]
+            options = {"num_samples": plan.points, "width_multiplier": plan.width_multiplier[start:stop]}
+            if stop - start == bake.num_children:  # every child: the shared interpolator
+                interp, options["children"] = interpolator, children
+            else:
+                interp = Interpolator(
+                    _children_of(bake, children),
+                    interpolator.rest_guides,
+                    interpolator.recipe,
+                    interpolator.meters_per_unit,
+                )
+            if by_time:
+                points = {}
+                for t, guide_points in by_time.items():
+                    points[t], widths = interp(guide_points, **options)
+            else:
+                points, widths = interp(pose, **options)
+            return HairLevel(points, widths, plan.distance, level_primvars(bake, children))
+
+        return LevelSource(len(plan.children), plan.distance, make)
+
+    def timed(source: LevelSource) -> LevelSource:
+        def make(start: int, stop: int) -> HairLevel:
+            t0 = time.perf_counter()
+            level = source.make(start, stop)
+            stages.timings["interpolate"] = stages.timings.get("interpolate", 0.0) + time.perf_counter() - t0
+            return level
+
+        return LevelSource(source.num_children, source.distance, make)
+
+    sources = [source(plan) for plan in plan_levels(bake, interpolator.recipe)]
+    if any(s.num_children > chunk_children for s in sources):
+        return [timed(s) for s in sources], chunk_children
+    with stages.stage("interpolate", description):
+        return [s.make(0, s.num_children) for s in sources], chunk_children
+
+
+def _level_counts(interpolator) -> list[dict]:
+    from hairtool.lod import plan_levels
+
+    plans = plan_levels(interpolator.bake, interpolator.recipe)
+    return [{"strands": len(p.children), "points": len(p.children) * p.points} for p in plans]
+
+
+@contextlib.contextmanager
+def _write_stage(stages: Stages, description: str):
+    """Stage "write", less the interpolation done inside it (chunked output interpolates as it writes)."""
+    before = stages.timings.get("interpolate", 0.0)
+    with stages.stage("write", description):
+        yield
+    stages.timings["write"] -= stages.timings.get("interpolate", 0.0) - before

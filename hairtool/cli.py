@@ -364,12 +364,27 @@ def interpolate(baked, output, posed, frames, chunk, resume, scheduler, workers,
     "--camera", metavar="PRIM", help="Camera prim (default: the render settings' or only camera, else auto)."
 )
 @click.option(
-    "--hair", metavar="PRIM", help="Curves prim to render (default: the final hair, else every BasisCurves)."
+    "--hair",
+    metavar="PRIM",
+    help="Hair to render: curves, LOD root, bake or a parent (default: final hair, else bakes, else curves).",
 )
 @click.option(
     "--resolution", metavar="WxH", help="Image size (default: UsdRender.Settings, else the settings)."
 )
 @click.option("--samples", type=int, help="Supersamples per pixel side (n x n); 1 turns SSAA off.")
+@click.option(
+    "--frame",
+    type=float,
+    metavar="F",
+    help="USD time code to render (default: the default time, else the earliest time sample).",
+)
+@click.option(
+    "--aov",
+    "aovs",
+    multiple=True,
+    metavar="NAME[,NAME]",
+    help="Extra EXR channels (repeatable or comma-separated): depth (Z), shadow. EXR output only.",
+)
 @click.option(
     "--set",
     "settings",
@@ -378,12 +393,14 @@ def interpolate(baked, output, posed, frames, chunk, resume, scheduler, workers,
     help="Any preview setting (e.g. --set shadow_taps=36, --set hair_opacity=0.6), value in TOML syntax.",
 )
 @_common
-def preview(scene, output, camera, hair, resolution, samples, settings, stages, as_json, quiet):
+def preview(scene, output, camera, hair, resolution, samples, frame, aovs, settings, stages, as_json, quiet):
     """Render SCENE.usd (a bake output, or any stage with curves) with the numba rasterizer:
     camera-facing ribbons, Kajiya-Kay with two shifted highlights, tangent jitter, shadow maps with
     PCF (absorption-weighted for translucent hair), SSAA and depth-ordered blending.
 
-    Only the passes the scene calls for run; --json lists them with their times.
+    Hair: the final hair if the stage has it, else the guides + bake data interpolated on the fly,
+    else every BasisCurves prim as it is (--hair picks). Only the passes the scene calls for run;
+    --json lists them with their times.
     """
     import dataclasses
     import tomllib
@@ -415,10 +432,23 @@ def preview(scene, output, camera, hair, resolution, samples, settings, stages, 
         values[key] = tuple(value) if isinstance(value, list) else value
     if samples is not None:
         values["samples"] = samples
+    if aovs:
+        names = [a.strip().lower() for text in aovs for a in text.split(",") if a.strip()]
+        known = ("depth", "shadow")
+        unknown = [a for a in names if a not in known]
+        if unknown:
+            raise UsageError(f"--aov {','.join(unknown)}: unknown AOV; known: {', '.join(known)}")
+        values["aovs"] = tuple(dict.fromkeys([*values.get("aovs", ()), *names]))
+    if isinstance(values.get("aovs"), str):
+        values["aovs"] = (values["aovs"],)
+    preview_settings = PreviewSettings(**values)
     report = run_preview(
-        scene, output, camera=camera, hair=hair, resolution=size, settings=PreviewSettings(**values)
+        scene, output, camera=camera, hair=hair, resolution=size, settings=preview_settings, frame=frame
     )
     if not (quiet or as_json):
+        for note in report.get("notes", []):
+            if note.startswith("warning:"):
+                _err.print(f"hairtool: {note}", markup=False)
         passes = report.get("passes", [])
         text = ", ".join(
             f"{p['name']} {p['seconds']:.2f} s" if isinstance(p, dict) else str(p) for p in passes

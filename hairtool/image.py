@@ -15,7 +15,7 @@ from __future__ import annotations
 import contextlib
 import os
 import secrets
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -93,6 +93,16 @@ def read_image(path: str | os.PathLike, *, srgb_decode: bool = False) -> np.ndar
     return pixels
 
 
+def read_channel_names(path: str | os.PathLike) -> tuple[str, ...]:
+    """The channel names of an image file, in the order :func:`read_image` returns the channels."""
+    path = Path(path)
+    inp = _open(path)
+    try:
+        return tuple(inp.spec().channelnames)
+    finally:
+        inp.close()
+
+
 def read_metadata(path: str | os.PathLike) -> dict[str, object]:
     """The header attributes of an image file, name -> value (str, int, float or tuple).
 
@@ -131,6 +141,7 @@ def write_image(
     *,
     metadata: Mapping[str, str | float | int] | None = None,
     srgb: bool | None = None,
+    channel_names: Sequence[str] | None = None,
 ) -> Path:
     """Write (H, W) or (H, W, C) pixels atomically; return the path written.
 
@@ -140,7 +151,9 @@ def write_image(
     ``.png``: 8-bit, C <= 4, values clamped to [0, 1], sRGB-encoded when ``srgb`` (the default
     for PNG; alpha is never encoded), otherwise written linear (tagged as linear); PNG keeps
     str metadata only (as text chunks).
-    Channels are named Y (1), Y A (2), R G B (3), R G B A (4), ch0.. (more, EXR only).
+    Channels are named Y (1), Y A (2), R G B (3), R G B A (4), ch0.. (more, EXR only), or
+    ``channel_names`` (one distinct, non-empty name per channel; e.g. ``R G B A Z shadow`` for a
+    render with depth and shadow AOVs; read them back with :func:`read_channel_names`).
     Rows go top to bottom (row 0 is the top of the image).
     """
     path = Path(path)
@@ -157,9 +170,19 @@ def write_image(
     if pixels.dtype.kind not in "biuf":
         raise ValueError(f"{path}: pixels must be numeric, got dtype {pixels.dtype}")
     height, width, nchannels = pixels.shape
+    names = _channel_names(nchannels)
+    if channel_names is not None:
+        names = tuple(str(n) for n in channel_names)
+        if len(names) != nchannels or len(set(names)) != nchannels or not all(names):
+            raise ValueError(
+                f"{path}: channel_names {list(names)} must be {nchannels} distinct non-empty names"
+            )
 
     spec = oiio.ImageSpec(width, height, nchannels, WRITE_FORMATS[ext])
-    spec.channelnames = _channel_names(nchannels)
+    spec.channelnames = names
+    if channel_names is not None:  # named channels: tell OIIO which are alpha and depth
+        spec.alpha_channel = names.index("A") if "A" in names else -1
+        spec.z_channel = names.index("Z") if "Z" in names else -1
     spec.attribute("DateTime", "")  # no time stamp: same pixels and metadata give the same file
     if ext == ".exr":
         if srgb:

@@ -21,8 +21,14 @@ Packed inputs (built by :mod:`hairtool.preview.render`):
 
 ``lights`` (L, LIGHT_FIELDS) float64, one row per light::
 
-    [kind (0 distant, 1 sphere), x, y, z (toward-light unit vector, or the sphere's centre),
-     r, g, b (colour * intensity * 2^exposure), radius^2 (sphere; 0 = point), shadow slot (-1 none)]
+    [kind (0 distant, 1 sphere, 2 dome, 3 rect), x, y, z (toward-light unit vector, or the sphere's /
+     rect's centre), r, g, b (colour * intensity * 2^exposure), radius^2 (sphere; 0 = point) or area
+     (rect), shadow slot (-1 none), nx, ny, nz (rect: unit emission axis, the light's -Z)]
+
+A sphere light gives irradiance ``E pi r^2 / d^2`` (``E / d^2`` for r = 0), a rect light
+``E A max(0, cos) / d^2`` with cos between its emission axis and the direction to the point (light
+from its centre, A its area). A dome light is a uniform sky with no direction: it adds
+``E * diffuse * base`` to hair (no highlights) and ``E * base`` to meshes, never shadowed.
 
 ``material`` (MATERIAL_FIELDS,) float64, see the ``M_*`` indices.
 """
@@ -42,9 +48,9 @@ INLINE = {"cache": True, "error_model": "numpy", "inline": "always"}
 CALL = {"cache": True, "error_model": "numpy", "_nrt": False}
 KERNEL = {"cache": True, "parallel": True, "error_model": "numpy", "_nrt": False}
 
-LIGHT_FIELDS = 9
-L_KIND, L_X, L_Y, L_Z, L_R, L_G, L_B, L_RADIUS2, L_SLOT = range(LIGHT_FIELDS)
-DISTANT, SPHERE = 0, 1
+LIGHT_FIELDS = 12
+L_KIND, L_X, L_Y, L_Z, L_R, L_G, L_B, L_RADIUS2, L_SLOT, L_NX, L_NY, L_NZ = range(LIGHT_FIELDS)
+DISTANT, SPHERE, DOME, RECT = 0, 1, 2, 3
 
 MATERIAL_FIELDS = 16
 (
@@ -130,6 +136,9 @@ def light_at(lights, k, px, py, pz):
             inv = 1.0 / math.sqrt(d2)
             radius2 = lights[k, L_RADIUS2]
             falloff = (math.pi * radius2 / d2) if radius2 > 0.0 else 1.0 / d2
+            if lights[k, L_KIND] == RECT:  # from the centre, cosine falloff about the emission axis
+                cos_e = -(dx * lights[k, L_NX] + dy * lights[k, L_NY] + dz * lights[k, L_NZ]) * inv
+                falloff = radius2 * max(cos_e, 0.0) / d2
             lx, ly, lz = dx * inv, dy * inv, dz * inv
             r, g, b = r * falloff, g * falloff, b * falloff
         else:
@@ -159,6 +168,11 @@ def shade_hair(px, py, pz, tx, ty, tz, vx, vy, vz, br, bg, bb, vis, jitter, ligh
         v = vis[k]
         if v <= 0.0:
             continue
+        if lights[k, L_KIND] == DOME:  # uniform sky: diffuse only, no direction, no shadow
+            r += lights[k, L_R] * kd * br
+            g += lights[k, L_G] * kd * bg
+            b += lights[k, L_B] * kd * bb
+            continue
         lx, ly, lz, er, eg, eb = light_at(lights, k, px, py, pz)
         diffuse, spec1, spec2 = kajiya_kay_terms(tx, ty, tz, lx, ly, lz, vx, vy, vz, b1, b2, p1, p2)
         s1 = k1 * spec1
@@ -181,6 +195,11 @@ def shade_mesh(px, py, pz, nx, ny, nz, vx, vy, vz, br, bg, bb, vis, lights, mate
     for k in range(lights.shape[0]):
         v = vis[k]
         if v <= 0.0:
+            continue
+        if lights[k, L_KIND] == DOME:  # uniform sky, unshadowed
+            r += lights[k, L_R] * br
+            g += lights[k, L_G] * bg
+            b += lights[k, L_B] * bb
             continue
         lx, ly, lz, er, eg, eb = light_at(lights, k, px, py, pz)
         d = nx * lx + ny * ly + nz * lz

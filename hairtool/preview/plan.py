@@ -4,8 +4,9 @@ Rules (each one tested in ``tests/test_preview.py``; docs/preview.md lists them 
 
 1. ``project_hair`` runs when the scene has hair segments.
 2. ``strand_jitter`` runs when there is hair and ``jitter_strand > 0``.
-3. ``shadow_map:<i>`` runs for light i only when it casts shadows (``inputs:shadow:enable``) and the
-   scene has geometry (hair segments or triangles) to cast them; no shadow-casting light, no map.
+3. ``shadow_map:<i>`` runs for light i only when it casts shadows (``inputs:shadow:enable``; a dome
+   light never does) and the scene has geometry (hair segments or triangles) to cast them; no
+   shadow-casting light, no map.
 4. ``shadow_vertices:<i>`` follows each shadow map when there is hair and ``shadow_eval = "vertex"``
    (per-pixel shadows are looked up inside ``raster`` instead).
 5. Hair is **translucent** when any strand's opacity is below 1. Only translucent hair gets
@@ -18,6 +19,9 @@ Rules (each one tested in ``tests/test_preview.py``; docs/preview.md lists them 
    ``jitter_pixel > 0``.
 9. ``bin`` runs when there is anything to draw; ``raster`` always runs (an empty scene still
    fills the image with its background).
+10. AOVs run only when asked (``settings.aovs``), after ``raster``: ``aov_depth`` (the ``Z``
+    channel) for "depth", ``aov_shadow`` (the ``shadow`` channel: visibility of each pixel's
+    front-most sample from the first shadow-casting light, 1 without one) for "shadow".
 """
 
 from __future__ import annotations
@@ -54,6 +58,7 @@ class Plan:
     pixel_noise: bool
     shadow_eval: str
     effects: frozenset[str] = frozenset()
+    aovs: tuple[str, ...] = ()  # extra EXR channels, in the order asked
 
     @property
     def names(self) -> list[str]:
@@ -71,6 +76,7 @@ class Plan:
             "translucent": self.translucent,
             "absorption": self.absorption,
             "effects": sorted(self.effects),
+            "aovs": list(self.aovs),
         }
 
 
@@ -82,7 +88,9 @@ def plan_render(scene: PreviewScene, settings: PreviewSettings) -> Plan:
     has_mesh = scene.mesh.num_triangles > 0
     has_geometry = has_hair or has_mesh
     translucent = has_hair and hair.translucent
-    shadow_lights = tuple(i for i, light in enumerate(scene.lights) if light.shadow) if has_geometry else ()
+    shadow_lights = (
+        tuple(i for i, light in enumerate(scene.lights) if light.casts_shadows) if has_geometry else ()
+    )
     absorption = 0.0
     if translucent and shadow_lights:
         absorption = settings.absorption or _auto_absorption(scene)
@@ -139,6 +147,14 @@ def plan_render(scene: PreviewScene, settings: PreviewSettings) -> Plan:
     if blending == "kbuffer":
         detail["k"] = settings.kbuffer_size
     passes.append(Pass("raster", detail))
+    if "depth" in settings.aovs:
+        passes.append(Pass("aov_depth", {"channel": "Z", "empty": "inf"}))
+        effects.add("aov_depth")
+    if "shadow" in settings.aovs:
+        first = scene.lights[shadow_lights[0]] if shadow_lights else None
+        light = (first.path or "(default key light)") if first is not None else None
+        passes.append(Pass("aov_shadow", {"channel": "shadow", "light": light}))
+        effects.add("aov_shadow")
     return Plan(
         passes=tuple(passes),
         blending=blending,
@@ -150,6 +166,7 @@ def plan_render(scene: PreviewScene, settings: PreviewSettings) -> Plan:
         pixel_noise=pixel_noise,
         shadow_eval=settings.shadow_eval,
         effects=frozenset(effects),
+        aovs=tuple(settings.aovs),
     )
 
 

@@ -27,6 +27,7 @@ from hairtool.kernels import shade as _shade
 from hairtool.kernels import shadow as _shadow
 from hairtool.preview.plan import Plan, plan_render
 from hairtool.preview.scene import (
+    AOV_CHANNELS,
     APERTURE_UNIT,
     Camera,
     HairPrims,
@@ -358,19 +359,53 @@ def light_camera(light: Light, lo: np.ndarray, hi: np.ndarray) -> Camera:
     )
 
 
-def shadow_params(view: View, settings: PreviewSettings, sigma_a: float) -> np.ndarray:
-    """(PARAM_FIELDS,) float64 lookup parameters of one shadow map rendered with ``view``."""
+#: The widened PCF radius of a rect light is at most this fraction of the shadow map's side.
+RECT_MAX_PCF_FRACTION = 1.0 / 32.0
+
+
+def pcf_radius(light: Light, view: View, settings: PreviewSettings, lo: np.ndarray, hi: np.ndarray) -> float:
+    """PCF kernel radius (texels) of one light's shadow map.
+
+    ``shadow_radius`` for every light; a rect light widens it by its half-diagonal measured in
+    texels at the depth of the scene's centre (the penumbra radius behind an occluder halfway
+    between the light and a receiver there), at most ``RECT_MAX_PCF_FRACTION`` of the map. A
+    single tap is a plain shadow test (radius 0).
+    """
+    if settings.shadow_taps <= 1:
+        return 0.0
+    radius = float(settings.shadow_radius)
+    if light.kind == "rect" and light.half_diagonal > 0:
+        cam = view.camera
+        lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+        centre = 0.5 * (lo + hi) if (np.isfinite(lo).all() and np.isfinite(hi).all()) else np.zeros(3)
+        depth = max(float(-(view.depth_row[:3] @ centre + view.depth_row[3])), cam.near)
+        texel = depth * cam.horizontal_aperture / cam.focal_length / view.width
+        extra = light.half_diagonal / max(texel, 1e-300)
+        radius += min(extra, RECT_MAX_PCF_FRACTION * view.width)
+    return radius
+
+
+def shadow_params(
+    view: View, settings: PreviewSettings, sigma_a: float, radius: float | None = None
+) -> np.ndarray:
+    """(PARAM_FIELDS,) float64 lookup parameters of one shadow map rendered with ``view``.
+
+    ``radius`` (texels, default ``shadow_radius``) is the PCF radius; where it is wider than
+    ``shadow_radius`` (a rect light, :func:`pcf_radius`) the depth bias grows by as many texels, so
+    the wider disk does not shadow a receiver sloping up to 45 degrees in the light's view by itself.
+    """
     cam = view.camera
     params = np.zeros(_shadow.PARAM_FIELDS)
+    base = settings.shadow_radius if settings.shadow_taps > 1 else 0.0
+    radius = base if radius is None else float(radius)
+    bias = settings.shadow_bias + max(radius - base, 0.0)
     if cam.projection == "orthographic":
         texel = cam.horizontal_aperture * APERTURE_UNIT / view.width
-        params[_shadow.P_BIAS0] = settings.shadow_bias * texel
+        params[_shadow.P_BIAS0] = bias * texel
     else:
         params[_shadow.P_PERSP] = 1.0
-        params[_shadow.P_BIAS1] = (
-            settings.shadow_bias * cam.horizontal_aperture / cam.focal_length / view.width
-        )
-    params[_shadow.P_RADIUS] = settings.shadow_radius if settings.shadow_taps > 1 else 0.0
+        params[_shadow.P_BIAS1] = bias * cam.horizontal_aperture / cam.focal_length / view.width
+    params[_shadow.P_RADIUS] = radius
     params[_shadow.P_SIGMA] = sigma_a
     return params
 
@@ -568,6 +603,14 @@ def pack_lights(lights: Sequence[Light], slots: dict[int, int], exposure: float)
             row[_shade.L_KIND] = _shade.DISTANT
             d = -np.asarray(light.direction, dtype=np.float64)
             row[_shade.L_X : _shade.L_Z + 1] = d / max(np.linalg.norm(d), 1e-300)
+        elif light.kind == "dome":
+            row[_shade.L_KIND] = _shade.DOME
+        elif light.kind == "rect":
+            row[_shade.L_KIND] = _shade.RECT
+            row[_shade.L_X : _shade.L_Z + 1] = light.position
+            n = np.asarray(light.direction, dtype=np.float64)
+            row[_shade.L_NX : _shade.L_NZ + 1] = n / max(np.linalg.norm(n), 1e-300)
+            row[_shade.L_RADIUS2] = light.area
         else:
             row[_shade.L_KIND] = _shade.SPHERE
             row[_shade.L_X : _shade.L_Z + 1] = light.position
@@ -624,6 +667,9 @@ class Framebuffer:
         counts: numbers worth reporting (strands, segments, triangles, fragments binned...).
         camera: the camera used (conformed to the image).
         shadow_maps: {light index: (R, R) float32 nearest light-view depth}.
+        aovs: {"depth": (H, W) float32 view depth (+inf empty), "shadow": (H, W) float32 visibility
+            of the front-most sample from the first shadow-casting light (1 where empty or without
+            one)}, the ones the plan asked for.
     """
 
     rgba: np.ndarray
@@ -633,6 +679,7 @@ class Framebuffer:
     counts: dict = field(default_factory=dict)
     camera: Camera | None = None
     shadow_maps: dict = field(default_factory=dict)
+    aovs: dict = field(default_factory=dict)
 
     def over(self, background) -> np.ndarray:
         """(H, W, 3) float32 colour composited over a constant linear ``background``."""
@@ -694,6 +741,7 @@ def render(
     tri_corners = tri_normals = tri_colors = np.zeros((0, 3, 3), dtype=np.float32)
     rgba = np.zeros((height, width, 4), dtype=np.float32)
     depth = np.full((height, width), np.inf, dtype=np.float32)
+    aovs: dict[str, np.ndarray] = {}
 
     for p in plan.passes:
         name = p.name
@@ -714,7 +762,8 @@ def render(
                     hair, scene.mesh, lview, settings.tile_size, runs
                 )
                 light_clip[slot], light_depth_row[slot] = lview.clip, lview.depth_row
-                light_params[slot] = shadow_params(lview, settings, plan.absorption)
+                radius = pcf_radius(lights[i], lview, settings, lo, hi)
+                light_params[slot] = shadow_params(lview, settings, plan.absorption, radius)
                 taps[slot] = unit_taps * light_params[slot, _shadow.P_RADIUS]
             elif name.startswith("shadow_vertices:"):
                 slot = slots[int(name.split(":")[1])]
@@ -818,6 +867,27 @@ def render(
                         rgba,
                         depth,
                     )
+            elif name == "aov_depth":
+                aovs["depth"] = depth.copy()  # view depth, +inf where nothing was drawn
+            elif name == "aov_shadow":
+                visibility = np.ones((height, width), dtype=np.float32)
+                if plan.shadow_lights and shadow_maps:
+                    slot = 0  # the first shadow-casting light
+                    finite = np.isfinite(depth)
+                    if finite.any():
+                        pts = unproject_pixels(main_view.camera, width, height, depth)[finite]
+                        vis = np.empty(len(pts))
+                        _shadow.points_visibility_kernel(
+                            np.ascontiguousarray(pts),
+                            smaps[slot],
+                            light_clip[slot],
+                            light_depth_row[slot],
+                            light_params[slot],
+                            taps[slot],
+                            vis,
+                        )
+                        visibility[finite] = vis
+                aovs["shadow"] = visibility
             else:  # a pass the plan knows and this function does not: a programming error
                 raise AssertionError(f"unknown pass {name!r}")
     return Framebuffer(
@@ -828,6 +898,69 @@ def render(
         counts=counts,
         camera=main_view.camera,
         shadow_maps=shadow_maps,
+        aovs=aovs,
+    )
+
+
+def unproject_pixels(camera: Camera, width: int, height: int, depth: np.ndarray) -> np.ndarray:
+    """(H, W, 3) float64 world points at each pixel's centre and view depth ``depth`` (H, W).
+
+    ``camera`` is the conformed camera the image was rendered with; non-finite depths give
+    non-finite points.
+    """
+    cols = (np.arange(width) + 0.5) / width * 2.0 - 1.0
+    rows = 1.0 - (np.arange(height) + 0.5) / height * 2.0
+    x, y = np.meshgrid(cols, rows)
+    ndc = np.stack([x, y, np.zeros_like(x), np.ones_like(x)], axis=-1)
+    q = ndc @ np.linalg.inv(camera.clip_from_camera()).T
+    q = q[..., :3] / q[..., 3:4]
+    d = np.asarray(depth, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        if camera.projection == "perspective":
+            p = q * (d / -q[..., 2])[..., None]
+        else:
+            p = q.copy()
+            p[..., 2] = -d
+    m = np.asarray(camera.world_from_camera, dtype=np.float64)
+    with np.errstate(invalid="ignore", over="ignore"):
+        return p @ m[:3, :3].T + m[:3, 3]
+
+
+def interpolated_curves(baked) -> Curves:
+    """The final hair of a bake without final hair, interpolated in memory (one LOD level).
+
+    ``baked`` is a :class:`hairtool.usd.scene_io.BakedHair`. The level's children are interpolated
+    with :class:`hairtool.interpolate.Interpolator` from the guides at the rendered time (or the
+    rest pose), exactly as ``hairtool bake`` / ``hairtool interpolate`` make them, and normalized
+    as the reader would read them back (a pinned B-spline gets its end points repeated), with the
+    same uniform primvars (``hairtool:childId``, ...).
+    """
+    from hairtool.interpolate import Interpolator
+    from hairtool.lod import level_primvars, plan_levels
+    from hairtool.normalize import expansion_index
+
+    bake, recipe = baked.bake, baked.bake.recipe
+    plans = plan_levels(bake, recipe)
+    level = plans[min(max(int(baked.level), 0), len(plans) - 1)]
+    interpolator = Interpolator(bake, baked.rest_guides, recipe, baked.meters_per_unit)
+    points, widths = interpolator(
+        baked.guide_points,
+        num_samples=level.points,
+        children=level.children,
+        width_multiplier=level.width_multiplier,
+    )
+    n, s = points.shape[:2]
+    counts = np.full(n, s, np.int32)
+    bspline = recipe.get("output", {}).get("curve_type", "bspline") == "bspline"
+    code = Basis.BSPLINE if bspline else Basis.LINEAR
+    index, new_counts = expansion_index(counts, "pinned" if bspline else "nonperiodic", code)
+    return Curves(
+        points=np.ascontiguousarray(points.reshape(-1, 3)[index], dtype=np.float32),
+        counts=new_counts,
+        basis=np.full(n, code, np.int8),
+        widths=np.ascontiguousarray(widths.reshape(-1)[index], dtype=np.float32),
+        group_names=(f"{baked.path} (interpolated lod{baked.level})",),
+        primvars=level_primvars(bake, level.children),
     )
 
 
@@ -875,20 +1008,25 @@ def preview(
     hair: str | None = None,
     resolution: tuple[int, int] | None = None,
     settings: PreviewSettings | None = None,
+    frame: float | None = None,
 ) -> dict:
     """Render a USD scene to an image; returns the JSON-able report.
 
     Args:
         scene_path: a USD stage (a bake output, or any stage with curves and meshes).
         output_path: ``.png`` (sRGB 8-bit RGB over ``settings.background``) or ``.exr`` (linear
-            float RGBA, RGB premultiplied, A the coverage; with ``settings.depth_output`` also
-            ``<stem>_depth.exr``, the view depth, +inf where empty).
+            float RGBA, RGB premultiplied, A the coverage, then the channels of ``settings.aovs``:
+            ``Z`` view depth (+inf where empty), ``shadow`` visibility; with
+            ``settings.depth_output`` also ``<stem>_depth.exr``, the view depth, +inf where empty).
+            AOVs with a PNG are a usage error.
         camera: a Camera prim path (default: the UsdRender.Settings camera, else the only camera,
             else the automatic framing).
-        hair: a curves prim path (default: the final hair ``.../hair/lod*`` where present, else
-            every BasisCurves prim).
+        hair: a prim path (default: the final hair ``.../hair/lod*`` where present, else every
+            bake's hair interpolated in memory, else every BasisCurves prim as it is).
         resolution: (width, height); default: UsdRender.Settings, else ``settings.resolution``.
         settings: everything else (default: :class:`PreviewSettings` defaults).
+        frame: the USD time code to render (default: the default time, falling back to the
+            earliest time sample).
     """
     from hairtool.errors import UsageError
     from hairtool.image import write_image
@@ -898,11 +1036,20 @@ def preview(
     out = Path(output_path)
     if out.suffix.lower() not in (".png", ".exr"):
         raise UsageError(f"{out}: the preview writes .png or .exr images, not '{out.suffix}'")
+    if settings.aovs and out.suffix.lower() != ".exr":
+        raise UsageError(
+            f"{out}: AOVs ({', '.join(settings.aovs)}) are EXR channels; write an .exr image to get them"
+        )
     timer = _Timer()
     with timer("read_scene"):
         scene, curves, info = read_scene(
-            scene_path, camera=camera, hair=hair, resolution=resolution, settings=settings
+            scene_path, camera=camera, hair=hair, resolution=resolution, settings=settings, time=frame
         )
+    if info.get("baked"):
+        with timer("interpolate"):
+            curves = [*curves, *(interpolated_curves(b) for b in info["baked"])]
+            if not scene.camera.path:  # automatic framing: frame the interpolated hair, not its guides
+                scene = _framed(scene, curves)
     with timer("tessellate"):
         scene = replace(
             scene,
@@ -923,10 +1070,18 @@ def preview(
     written = []
     with timer("write"):
         metadata = {"hairtool:camera": scene.camera.path or "automatic", "Software": "hairtool preview"}
+        if scene.time is not None:
+            metadata["hairtool:frame"] = repr(float(scene.time))
         if out.suffix.lower() == ".png":
             write_image(out, fb.over(settings.background), metadata=metadata, srgb=True)
         else:
-            write_image(out, fb.rgba, metadata=metadata)
+            channels = [fb.rgba]
+            names = ["R", "G", "B", "A"]
+            for aov in plan.aovs:
+                channels.append(fb.aovs[aov][:, :, None])
+                names.append(AOV_CHANNELS[aov])
+            pixels = np.concatenate(channels, axis=2) if len(channels) > 1 else fb.rgba
+            write_image(out, pixels, metadata=metadata, channel_names=names)
             if settings.depth_output:
                 depth_path = out.with_name(f"{out.stem}_depth.exr")
                 write_image(depth_path, fb.depth, metadata=metadata)
@@ -942,11 +1097,16 @@ def preview(
         "scene": os.fspath(scene_path),
         "output": written,
         "resolution": list(scene.resolution),
+        "frame": scene.time,
         "samples": plan.samples,
+        "channels": (["R", "G", "B", "A"] + [AOV_CHANNELS[a] for a in plan.aovs])
+        if out.suffix.lower() == ".exr"
+        else ["R", "G", "B"],
         "camera": fb.camera.to_json() if fb.camera else None,
         "lights": [light.to_json() for light in scene.lights],
         "hair": {
             "prims": list(info.get("hair_prims", ())),
+            "interpolated": [b.path for b in info.get("baked", ())],
             "lod": info.get("lod", -1),
             **info.get("lod_info", {}),
         },
@@ -959,6 +1119,28 @@ def preview(
         },
         "notes": list(scene.notes),
     }
+
+
+def _framed(scene: PreviewScene, curves: Sequence[Curves]) -> PreviewScene:
+    """The scene with its automatic camera framing ``curves`` and the meshes.
+
+    Each part's box is its control points' bounds padded by half its widest diameter, in float32,
+    which is the ``extent`` ``hairtool bake`` writes: an interpolated bake is framed exactly as the
+    same bake with its final hair.
+    """
+    from hairtool.kernels.reduce import finite_bounds
+    from hairtool.preview.scene import auto_camera
+
+    lo, hi = scene.mesh.bounds()
+    for part in curves:
+        if not part.num_points:
+            continue
+        c_lo, c_hi, _ = finite_bounds(np.ascontiguousarray(part.points))
+        pad = 0.0 if part.widths is None or not len(part.widths) else float(np.max(part.widths)) * 0.5
+        lo = np.minimum(lo, (c_lo - pad).astype(np.float32).astype(np.float64))
+        hi = np.maximum(hi, (c_hi + pad).astype(np.float32).astype(np.float64))
+    width, height = scene.resolution
+    return replace(scene, camera=auto_camera(lo, hi, scene.up_axis, width, height))
 
 
 def _with_defaults(scene: PreviewScene) -> PreviewScene:

@@ -31,6 +31,9 @@ Projection = Literal["perspective", "orthographic"]
 Blending = Literal["auto", "kbuffer", "alpha_to_coverage"]
 ShadowEval = Literal["vertex", "pixel"]
 
+#: Extra EXR channels (``PreviewSettings.aovs``): name -> EXR channel name.
+AOV_CHANNELS = {"depth": "Z", "shadow": "shadow"}
+
 
 # ----------------------------------------------------------------------------------------------------
 # camera
@@ -201,30 +204,62 @@ def auto_camera(lo: np.ndarray, hi: np.ndarray, up_axis: str, width: int, height
 # lights
 
 
+LightKind = Literal["distant", "sphere", "dome", "rect"]
+
+#: Light kinds that can cast shadows (a dome light is a uniform sky: never a shadow map).
+SHADOW_KINDS = ("distant", "sphere", "rect")
+
+
 @dataclass(frozen=True, eq=False)
 class Light:
     """A light, world space.
 
     Attributes:
-        kind: "distant" or "sphere".
+        kind: "distant", "sphere", "dome" or "rect".
         color: (3,) linear RGB.
         intensity: scalar, ``inputs:intensity * 2 ** inputs:exposure``.
-        direction: (3,) unit direction the light *travels* (distant; the light's -Z axis).
-        position: (3,) centre (sphere).
+        direction: (3,) unit direction the light *travels* (distant: the light's -Z axis; rect: its
+            emission axis, the light's -Z axis).
+        position: (3,) centre (sphere, rect).
         radius: sphere radius (scene units); irradiance at distance d is intensity * pi r² / d²
             (intensity / d² for r = 0).
-        shadow: whether it casts shadows (``inputs:shadow:enable``).
+        width, height: rect size (scene units, the transform's scale applied); irradiance at distance
+            d is intensity * area * max(0, cos) / d², cos between the emission axis and the direction
+            from the centre to the point (area 1 with ``normalize``).
+        normalize: rect ``inputs:normalize`` (the power does not grow with the size).
+        shadow: whether it casts shadows (``inputs:shadow:enable``; always False for a dome).
         path: the USD prim ("" for the default key light).
+
+    A dome light has no direction: it adds intensity × color × diffuse × base colour to hair and
+    intensity × color × base colour to meshes (a uniform sky, unshadowed).
     """
 
-    kind: Literal["distant", "sphere"]
+    kind: LightKind
     color: tuple[float, float, float] = (1.0, 1.0, 1.0)
     intensity: float = 1.0
     direction: tuple[float, float, float] = (0.0, 0.0, -1.0)
     position: tuple[float, float, float] = (0.0, 0.0, 0.0)
     radius: float = 0.0
+    width: float = 1.0
+    height: float = 1.0
+    normalize: bool = False
     shadow: bool = True
     path: str = ""
+
+    @property
+    def casts_shadows(self) -> bool:
+        """Whether the plan gives this light a shadow map (shadows on, and not a dome)."""
+        return bool(self.shadow) and self.kind in SHADOW_KINDS
+
+    @property
+    def area(self) -> float:
+        """The rect's emitting-area factor: width × height, or 1 when normalized."""
+        return 1.0 if self.normalize else float(self.width) * float(self.height)
+
+    @property
+    def half_diagonal(self) -> float:
+        """Half the rect's diagonal (its size for widening the PCF kernel); 0 for other kinds."""
+        return 0.5 * float(np.hypot(self.width, self.height)) if self.kind == "rect" else 0.0
 
     def to_json(self) -> dict:
         out = {
@@ -232,13 +267,17 @@ class Light:
             "kind": self.kind,
             "intensity": self.intensity,
             "color": list(self.color),
-            "shadow": self.shadow,
+            "shadow": self.casts_shadows,
         }
         if self.kind == "distant":
             out["direction"] = [round(float(v), 6) for v in self.direction]
-        else:
+        elif self.kind == "sphere":
             out["position"] = [round(float(v), 6) for v in self.position]
             out["radius"] = self.radius
+        elif self.kind == "rect":
+            out["position"] = [round(float(v), 6) for v in self.position]
+            out["direction"] = [round(float(v), 6) for v in self.direction]
+            out["width"], out["height"], out["normalize"] = self.width, self.height, self.normalize
         return out
 
 
@@ -406,6 +445,7 @@ class PreviewSettings:
     background: tuple[float, float, float] = (0.18, 0.18, 0.2)  # PNG only; EXR keeps alpha
     exposure: float = 0.0  # stops, applied to every light
     depth_output: bool = False  # EXR: also write view depth (a separate <stem>_depth.exr)
+    aovs: tuple[str, ...] = ()  # EXR channels next to RGBA: "depth" (Z), "shadow" (see docs/preview.md)
     # hair geometry
     samples_per_span: int = 3  # tessellation of cubic curves (segments per span); linear kept as is
     default_width: float = 0.0  # diameter where none is authored, scene units; 0: 0.08 mm in stage units
@@ -465,9 +505,15 @@ class PreviewSettings:
             (self.blending in ("auto", "kbuffer", "alpha_to_coverage"), "blending", "unknown mode"),
             (self.shadow_eval in ("vertex", "pixel"), "shadow_eval", "must be 'vertex' or 'pixel'"),
         ]
+        aovs = (self.aovs,) if isinstance(self.aovs, str) else tuple(self.aovs)
+        checks.append(
+            (all(a in AOV_CHANNELS for a in aovs), "aovs", f"must name only {', '.join(AOV_CHANNELS)}")
+        )
         for ok, name, rule in checks:
             if not ok:
                 raise UsageError(f"preview setting {name}: {getattr(self, name, '')!r} {rule}")
+        if aovs != self.aovs or len(set(aovs)) != len(aovs):
+            return replace(self, aovs=tuple(dict.fromkeys(aovs)))
         return self
 
 
@@ -483,6 +529,7 @@ class PreviewScene:
     up_axis: str = "Y"
     meters_per_unit: float = 0.01
     notes: tuple[str, ...] = field(default_factory=tuple)
+    time: float | None = None  # the USD time code rendered (None: the default / earliest time)
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         a_lo, a_hi = self.hair.bounds()

@@ -2,7 +2,8 @@
 
 A baked file (``hairtool bake``) holds the guides, the scalp with its per-triangle density
 (``primvars:hairtool:density``, uniform), the bake data (``HairtoolBakeAPI``) and the final hair
-(``<root>/hair/lod{i}``, BasisCurves with uniform ``hairtool:guide``/``clumpId``/``childId``).
+(``<root>/hair/lod{i}``, BasisCurves with uniform ``hairtool:guide``/``clumpId``/``childId``, or
+an Xform of such chunk prims for large grooms, read as one level: :mod:`hairtool.usd.hair_io`).
 An un-baked groom holds guides and a scalp only; :func:`read_inspect_data` reads whatever is there.
 """
 
@@ -21,6 +22,7 @@ from hairtool.bake import Bake
 from hairtool.curves import Curves, Scalp
 from hairtool.errors import InputError, location
 from hairtool.usd import schemas
+from hairtool.usd.hair_io import level_curve_prims
 from hairtool.usd.read import _stage_frame, normalize_curves, open_stage, read_groom, read_raw_curves
 
 #: The per-triangle density primvar the bake authors on the scalp (hairs per scene unit²).
@@ -97,7 +99,7 @@ def _hair_prims(stage: Usd.Stage, root: str) -> list[Usd.Prim]:
     levels = []
     for child in hair.GetChildren():
         match = _LOD_NAME.match(child.GetName())
-        if match and child.IsA(UsdGeom.BasisCurves):
+        if match and level_curve_prims(child):  # one BasisCurves, or an Xform of chunk prims
             levels.append((int(match.group(1)), child))
     return [prim for _, prim in sorted(levels, key=lambda pair: pair[0])]
 
@@ -112,7 +114,10 @@ def read_hair_levels(
     prims = _hair_prims(stage, root)
     cache = UsdGeom.XformCache(Usd.TimeCode.EarliestTime() if time is None else Usd.TimeCode(time))
     frame = _stage_frame(str(UsdGeom.GetStageUpAxis(stage)), None, 1.0)
-    levels = tuple(normalize_curves([read_raw_curves(p, time, cache)], frame) for p in prims)
+    levels = tuple(
+        normalize_curves([read_raw_curves(c, time, cache) for c in level_curve_prims(p)], frame)
+        for p in prims
+    )
     return levels, tuple(str(p.GetPath()) for p in prims)
 
 
@@ -123,9 +128,10 @@ def _guides_besides_hair(stage: Usd.Stage) -> list[str]:
     own default) where the file has no final hair.
     """
     hair = {
-        str(p.GetPath())
+        str(c.GetPath())
         for root in stage.GetPseudoRoot().GetChildren()
         for p in _hair_prims(stage, str(root.GetPath()))
+        for c in level_curve_prims(p)
     }
     if not hair:
         return []

@@ -7,13 +7,21 @@ Which prims (docs/preview.md, "What is read"):
   automatic framing of :func:`hairtool.preview.scene.auto_camera`. Several cameras and none chosen
   is a usage error. Focal length, apertures and their offsets, clipping range, projection and the
   world transform are honoured (its scale is removed, so view depth is in scene units).
-- **Lights**: every visible ``UsdLux.DistantLight`` and ``SphereLight`` (intensity x 2^exposure,
-  colour, radius, ``treatAsPoint``, ``inputs:shadow:enable``); other light types are skipped with a
-  note. None: the default key light (added by the render).
-- **Hair**: ``--hair PRIM`` names a BasisCurves prim (rendered as it is), a final-hair LOD root (a
-  prim whose children ``lod0``, ``lod1``... are BasisCurves), or a parent of curves (all rendered).
-  Without it: every final-hair LOD root on the stage, else every visible BasisCurves prim. An LOD
-  root renders one level, chosen by camera distance (below).
+- **Lights**: every visible ``UsdLux.DistantLight``, ``SphereLight``, ``RectLight`` and
+  ``DomeLight`` (intensity x 2^exposure, colour, ``inputs:shadow:enable``; sphere radius and
+  ``treatAsPoint``; rect width, height and ``normalize``; a dome never casts shadows, and textures
+  are ignored with a warning note); other light types are skipped with a note. None: the default
+  key light (added by the render).
+- **Hair**, in this order of preference: final hair (every final-hair LOD root: a prim whose
+  children ``lod0``, ``lod1``... are BasisCurves), else guides + bake data (every prim with
+  ``HairtoolBakeAPI``: the final hair is interpolated in memory by the render, see
+  :class:`BakedHair`), else every visible BasisCurves prim as it is. ``--hair PRIM`` picks: a
+  BasisCurves prim (rendered as it is), an LOD root, a bake prim, or any other prim (the same order
+  of preference applied below it). An LOD chain renders one level, chosen by camera distance
+  (below); so does a bake, with the levels of its recipe.
+- **Time**: everything (points, transforms, camera, lights, visibility) is read at ``time`` (a USD
+  time code); None reads the default time, falling back to the earliest time sample, as every
+  hairtool reader does.
 - **Meshes**: every visible Mesh (opaque, ``displayColor`` or the default mesh colour).
 - **Resolution**: the argument, else ``UsdRender.Settings.resolution``, else the settings'.
 
@@ -36,6 +44,7 @@ import numpy as np
 from pxr import Sdf, Usd, UsdGeom, UsdLod, UsdLux, UsdRender
 
 from hairtool import validate
+from hairtool.bake import Bake
 from hairtool.curves import Curves
 from hairtool.errors import InputError, UsageError, location
 from hairtool.preview.scene import (
@@ -48,10 +57,14 @@ from hairtool.preview.scene import (
     empty_hair,
     empty_mesh,
 )
+from hairtool.usd import schemas
+from hairtool.usd.hair_io import level_curve_prims
 from hairtool.usd.read import (
     normalize_curves,
     normalize_scalp,
     open_stage,
+    read_groom,
+    read_guide_points,
     read_raw_curves,
     read_raw_mesh,
 )
@@ -62,22 +75,47 @@ _SKIPPED_PURPOSES = ("guide", "proxy")
 
 @dataclass
 class HairChoice:
-    """The curves prims of one hair source: a plain prim list, or an LOD chain."""
+    """The curves prims of one hair source: a plain prim list, an LOD chain, or a bake."""
 
     prims: list[Usd.Prim]
     lod_root: Usd.Prim | None = None
     thresholds: tuple[float, ...] = ()
+    bake: Usd.Prim | None = None
 
 
-def _time() -> Usd.TimeCode:
-    return Usd.TimeCode.EarliestTime()
+@dataclass(frozen=True, eq=False)
+class BakedHair:
+    """Guides + bake data of a stage without final hair: what the render interpolates in memory.
+
+    Attributes:
+        path: the bake prim (``HairtoolBakeAPI``).
+        bake: the bake data (:func:`hairtool.usd.bake_io.read_bake`).
+        rest_guides: the guides the bake is applied to as its rest pose: the baked guide prims read
+            at the default time (the earliest sample where they are animated), as
+            ``hairtool interpolate`` reads them.
+        guide_points: (P, 3) the guides' points at the rendered time, or None (the rest pose).
+        meters_per_unit: the stage's units (the recipe's widths are millimetres).
+        level: the LOD level of the recipe to interpolate.
+    """
+
+    path: str
+    bake: Bake
+    rest_guides: Curves
+    guide_points: np.ndarray | None
+    meters_per_unit: float
+    level: int = 0
 
 
-def _rendered(prim: Usd.Prim) -> bool:
+def _time(time: float | None = None) -> Usd.TimeCode:
+    # the default time falls back to the earliest sample where only time samples are authored
+    return Usd.TimeCode.EarliestTime() if time is None else Usd.TimeCode(time)
+
+
+def _rendered(prim: Usd.Prim, time: float | None = None) -> bool:
     img = UsdGeom.Imageable(prim)
     if not img:
         return True
-    if img.ComputeVisibility(_time()) == UsdGeom.Tokens.invisible:
+    if img.ComputeVisibility(_time(time)) == UsdGeom.Tokens.invisible:
         return False
     return img.ComputePurpose() not in _SKIPPED_PURPOSES
 
@@ -106,14 +144,14 @@ def _render_settings(stage: Usd.Stage) -> UsdRender.Settings | None:
     return UsdRender.Settings(found[0]) if len(found) == 1 else None
 
 
-def read_camera(prim: Usd.Prim, file: str) -> Camera:
-    """A :class:`Camera` from a ``UsdGeom.Camera`` prim at the default time."""
+def read_camera(prim: Usd.Prim, file: str, time: float | None = None) -> Camera:
+    """A :class:`Camera` from a ``UsdGeom.Camera`` prim at ``time`` (None: the default time)."""
     if not prim.IsA(UsdGeom.Camera):
         raise InputError(
             f"{location(file, str(prim.GetPath()))}: is a {prim.GetTypeName() or 'typeless prim'}, "
             "not a Camera"
         )
-    gf = UsdGeom.Camera(prim).GetCamera(_time())
+    gf = UsdGeom.Camera(prim).GetCamera(_time(time))
     m = _column(gf.transform)
     scale = np.linalg.norm(m[:3, :3], axis=0)
     if not (scale > 0).all() or not np.isfinite(m).all():
@@ -160,10 +198,45 @@ def _choose_camera_prim(stage: Usd.Stage, file: str, camera: str | None, rs) -> 
 # lights
 
 
-def read_lights(stage: Usd.Stage) -> tuple[list[Light], list[str]]:
-    """(lights, notes): every rendered distant and sphere light; notes name skipped light types."""
+def _is_dome(prim: Usd.Prim) -> bool:
+    dome_1 = getattr(UsdLux, "DomeLight_1", None)
+    return prim.IsA(UsdLux.DomeLight) or (dome_1 is not None and prim.IsA(dome_1))
+
+
+def _texture_note(prim: Usd.Prim, time: float | None) -> str | None:
+    attr = prim.GetAttribute("inputs:texture:file")
+    if not attr or not attr.HasAuthoredValue():
+        return None
+    value = attr.Get(_time(time))
+    path = getattr(value, "path", "") if value is not None else ""
+    if not path:
+        return None
+    return (
+        f"warning: {prim.GetPath()}.inputs:texture:file ({path}) is ignored: the preview lights with the "
+        f"{prim.GetTypeName()}'s colour x intensity only"
+    )
+
+
+def _finite_size(file: str, prim: Usd.Prim, name: str, time: float | None) -> float:
+    attr = prim.GetAttribute(f"inputs:{name}")
+    value = attr.Get(_time(time)) if attr else None
+    value = 1.0 if value is None else float(value)
+    if not (np.isfinite(value) and value >= 0.0):
+        where = location(file, str(prim.GetPath()), "inputs:" + name)
+        raise InputError(f"{where}: {value} must be finite and >= 0")
+    return value
+
+
+def read_lights(stage: Usd.Stage, time: float | None = None, file: str = "") -> tuple[list[Light], list[str]]:
+    """(lights, notes): every rendered distant, sphere, rect and dome light at ``time``.
+
+    Notes name skipped light types and ignored textures. Raises InputError for a rect light of
+    negative or non-finite size.
+    """
+    file = file or stage.GetRootLayer().identifier
     lights, notes = [], []
-    cache = UsdGeom.XformCache(_time())
+    tc = _time(time)
+    cache = UsdGeom.XformCache(tc)
     for prim in stage.Traverse():
         if (
             not prim.HasAPI(UsdLux.LightAPI)
@@ -171,15 +244,15 @@ def read_lights(stage: Usd.Stage) -> tuple[list[Light], list[str]]:
             and not prim.IsA(UsdLux.NonboundableLightBase)
         ):
             continue
-        if not _rendered(prim):
+        if not _rendered(prim, time):
             continue
         m = _column(cache.GetLocalToWorldTransform(prim))
         api = UsdLux.LightAPI(prim)
-        intensity = float(api.GetIntensityAttr().Get(_time()) or 0.0)
-        exposure = float(api.GetExposureAttr().Get(_time()) or 0.0)
-        color = tuple(float(c) for c in (api.GetColorAttr().Get(_time()) or (1.0, 1.0, 1.0)))
+        intensity = float(api.GetIntensityAttr().Get(tc) or 0.0)
+        exposure = float(api.GetExposureAttr().Get(tc) or 0.0)
+        color = tuple(float(c) for c in (api.GetColorAttr().Get(tc) or (1.0, 1.0, 1.0)))
         shadow_attr = prim.GetAttribute("inputs:shadow:enable")
-        shadow = bool(shadow_attr.Get(_time())) if shadow_attr and shadow_attr.HasValue() else True
+        shadow = bool(shadow_attr.Get(tc)) if shadow_attr and shadow_attr.HasValue() else True
         common = {
             "color": color,
             "intensity": intensity * 2.0**exposure,
@@ -195,12 +268,44 @@ def read_lights(stage: Usd.Stage) -> tuple[list[Light], list[str]]:
             lights.append(Light(kind="distant", direction=tuple(float(v) for v in d / norm), **common))
         elif prim.IsA(UsdLux.SphereLight):
             sphere = UsdLux.SphereLight(prim)
-            radius = float(sphere.GetRadiusAttr().Get(_time()) or 0.0)
-            if bool(sphere.GetTreatAsPointAttr().Get(_time())):
+            radius = float(sphere.GetRadiusAttr().Get(tc) or 0.0)
+            if bool(sphere.GetTreatAsPointAttr().Get(tc)):
                 radius = 0.0
             radius *= float(np.cbrt(abs(np.linalg.det(m[:3, :3]))))
             position = tuple(float(v) for v in m[:3, 3])
             lights.append(Light(kind="sphere", position=position, radius=radius, **common))
+        elif prim.IsA(UsdLux.RectLight):
+            # light from the centre along the frame's -Z; the transform's scale sizes the rectangle
+            width = _finite_size(file, prim, "width", time) * float(np.linalg.norm(m[:3, 0]))
+            height = _finite_size(file, prim, "height", time) * float(np.linalg.norm(m[:3, 1]))
+            d = -m[:3, 2]
+            norm = np.linalg.norm(d)
+            if not norm > 0 or not np.isfinite(m).all():
+                notes.append(f"{prim.GetPath()}: singular transform, light skipped")
+                continue
+            normalize = bool(api.GetNormalizeAttr().Get(tc))
+            if not normalize and width * height <= 0.0:
+                notes.append(f"{prim.GetPath()}: a RectLight of zero area emits nothing (skipped)")
+                continue
+            note = _texture_note(prim, time)
+            if note:
+                notes.append(note)
+            lights.append(
+                Light(
+                    kind="rect",
+                    position=tuple(float(v) for v in m[:3, 3]),
+                    direction=tuple(float(v) for v in d / norm),
+                    width=width,
+                    height=height,
+                    normalize=normalize,
+                    **common,
+                )
+            )
+        elif _is_dome(prim):
+            note = _texture_note(prim, time)
+            if note:
+                notes.append(note)
+            lights.append(Light(kind="dome", **{**common, "shadow": False}))
         else:
             notes.append(f"{prim.GetPath()}: {prim.GetTypeName()} is not supported by the preview (skipped)")
     return lights, notes
@@ -211,11 +316,12 @@ def read_lights(stage: Usd.Stage) -> tuple[list[Light], list[str]]:
 
 
 def _lod_levels(prim: Usd.Prim) -> list[Usd.Prim]:
-    """Children lod0, lod1, ... (BasisCurves) in index order, or [] when prim is no LOD root."""
+    """Children lod0, lod1, ... (BasisCurves, or chunked levels) in index order, or [] when prim is
+    no LOD root."""
     levels = {}
     for child in prim.GetChildren():
         match = _LOD_NAME.match(child.GetName())
-        if match and child.IsA(UsdGeom.BasisCurves):
+        if match and level_curve_prims(child):  # one BasisCurves, or an Xform of chunk prims
             levels[int(match.group(1))] = child
     if 0 not in levels:
         return []
@@ -241,34 +347,85 @@ def _thresholds(root: Usd.Prim) -> tuple[tuple[float, ...], np.ndarray | None]:
     return (), None
 
 
-def _choose_hair(stage: Usd.Stage, file: str, hair: str | None) -> list[HairChoice]:
-    if hair:
-        prim = _prim_at(stage, file, hair, "--hair")
-        if prim.IsA(UsdGeom.BasisCurves):
-            return [HairChoice([prim])]
-        levels = _lod_levels(prim)
-        if levels:
-            return [HairChoice(levels, prim)]
-        below = [p for p in Usd.PrimRange(prim) if p.IsA(UsdGeom.BasisCurves) and _rendered(p)]
-        if not below:
-            raise InputError(f"{location(file, hair)}: holds no BasisCurves prim (--hair {hair})")
-        return [HairChoice(below)]
+def _auto_hair(stage: Usd.Stage, top: Usd.Prim | None, time: float | None) -> list[HairChoice]:
+    """Final hair (LOD roots), else bakes, else plain visible curves, below ``top`` (None: the stage)."""
+    prims = list(Usd.PrimRange(top)) if top is not None else list(stage.Traverse())
     roots = []
-    for prim in stage.Traverse():
+    for prim in prims:
         levels = _lod_levels(prim)
-        if levels and _rendered(prim):
+        if levels and _rendered(prim, time):
             roots.append(HairChoice(levels, prim))
     if roots:
         return roots
-    plain = [p for p in stage.Traverse() if p.IsA(UsdGeom.BasisCurves) and _rendered(p)]
+    bakes = [HairChoice([], bake=p) for p in prims if p.HasAPI(schemas.BAKE_API) and _rendered(p, time)]
+    if bakes:
+        return bakes
+    plain = [p for p in prims if p.IsA(UsdGeom.BasisCurves) and _rendered(p, time)]
     return [HairChoice(plain)] if plain else []
 
 
-def _world_box(prims: Sequence[Usd.Prim]) -> tuple[np.ndarray, np.ndarray]:
+def _choose_hair(
+    stage: Usd.Stage, file: str, hair: str | None, time: float | None = None
+) -> list[HairChoice]:
+    if not hair:
+        return _auto_hair(stage, None, time)
+    prim = _prim_at(stage, file, hair, "--hair")
+    if prim.IsA(UsdGeom.BasisCurves):
+        return [HairChoice([prim])]
+    levels = _lod_levels(prim)
+    if levels:
+        return [HairChoice(levels, prim)]
+    if prim.HasAPI(schemas.BAKE_API):
+        return [HairChoice([], bake=prim)]
+    below = _auto_hair(stage, prim, time)
+    if not below:
+        raise InputError(
+            f"{location(file, hair)}: holds no final hair, bake or BasisCurves prim (--hair {hair})"
+        )
+    return below
+
+
+def _bake_levels(bake: Bake) -> tuple[tuple[float, ...], int]:
+    """(distance thresholds, number of levels) of the recipe recorded in a bake."""
+    levels = bake.recipe.get("lod") or [{"distance": 0.0}]
+    return tuple(float(lv.get("distance", 0.0)) for lv in levels[1:]), len(levels)
+
+
+def _read_baked(
+    stage: Usd.Stage, file: str, prim: Usd.Prim, time: float | None
+) -> tuple[Bake, Curves, np.ndarray | None, list[Usd.Prim]]:
+    """(bake, rest guides, guide points at ``time`` or None, guide prims) of one bake prim."""
+    from hairtool.usd.bake_io import read_bake
+
+    where = location(file, str(prim.GetPath()))
+    try:
+        bake, guide_paths, scalp_paths = read_bake(stage, file, str(prim.GetPath()))
+    except (IndexError, KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise InputError(f"{where}: incomplete bake data ({type(exc).__name__}: {exc})") from None
+    if not guide_paths:
+        raise InputError(f"{location(file, str(prim.GetPath()), 'hairtool:bake:guides')}: targets no guides")
+    guide_prims = [_prim_at(stage, file, g, "hairtool:bake:guides") for g in guide_paths]
+    for g in scalp_paths:
+        _prim_at(stage, file, g, "hairtool:bake:scalp")
+    rest, _ = read_groom(file, guide_paths, scalp_paths)
+    if len(rest.guides.counts) != len(bake.guide_root_normal):
+        raise InputError(
+            f"{location(file, guide_paths[0])}: the bake has {len(bake.guide_root_normal)} guides but its "
+            f"guide prims hold {rest.guides.num_curves} curves"
+        )
+    points = None
+    if time is not None and rest.time_codes:
+        points = read_guide_points(file, guide_paths, [float(time)])[0]
+    return bake, rest.guides, points, guide_prims
+
+
+def _world_box(prims: Sequence[Usd.Prim], time: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
     if not prims:
         return lo, hi
-    cache = UsdGeom.BBoxCache(_time(), [UsdGeom.Tokens.default_, UsdGeom.Tokens.render], useExtentsHint=True)
+    # guide prims count too (a bake's hair is framed by its guides)
+    purposes = [UsdGeom.Tokens.default_, UsdGeom.Tokens.render, UsdGeom.Tokens.guide]
+    cache = UsdGeom.BBoxCache(_time(time), purposes, useExtentsHint=True)
     for prim in prims:
         box = cache.ComputeWorldBound(prim).ComputeAlignedRange()
         if box.IsEmpty():
@@ -286,21 +443,21 @@ def choose_level(thresholds: Sequence[float], distance: float, num_levels: int, 
     return min(level, num_levels - 1)
 
 
-def _read_curves(prims: Sequence[Usd.Prim], file: str) -> list[Curves]:
-    cache = UsdGeom.XformCache(_time())
-    raws = [read_raw_curves(p, None, cache) for p in prims]
+def _read_curves(prims: Sequence[Usd.Prim], file: str, time: float | None = None) -> list[Curves]:
+    cache = UsdGeom.XformCache(_time(time))
+    raws = [read_raw_curves(p, time, cache) for p in prims]
     findings = validate.check_raw(file, raws, [])
     validate.raise_on_errors(file, findings)
     return [normalize_curves([raw], np.eye(4)) for raw in raws]
 
 
-def read_meshes(stage: Usd.Stage, file: str, default_color) -> Mesh:
-    """Every rendered Mesh, triangulated, as one opaque :class:`Mesh`."""
-    prims = [p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh) and _rendered(p)]
+def read_meshes(stage: Usd.Stage, file: str, default_color, time: float | None = None) -> Mesh:
+    """Every rendered Mesh at ``time``, triangulated, as one opaque :class:`Mesh`."""
+    prims = [p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh) and _rendered(p, time)]
     if not prims:
         return empty_mesh()
-    cache = UsdGeom.XformCache(_time())
-    raws = [read_raw_mesh(p, None, cache) for p in prims]
+    cache = UsdGeom.XformCache(_time(time))
+    raws = [read_raw_mesh(p, time, cache) for p in prims]
     findings = validate.check_raw(file, [], raws)
     validate.raise_on_errors(file, findings)
     corners, normals, colors = [], [], []
@@ -336,13 +493,15 @@ def read_scene(
     hair: str | None = None,
     resolution: tuple[int, int] | None = None,
     settings: PreviewSettings | None = None,
+    time: float | None = None,
 ) -> tuple[PreviewScene, list[Curves], dict]:
-    """Read a preview scene.
+    """Read a preview scene at USD time code ``time`` (None: the default / earliest time).
 
     Returns (scene, curves, info): the scene with its camera, lights (possibly none), meshes and
     resolution but *empty* hair; the hair as one :class:`~hairtool.curves.Curves` per prim (world
-    space, normalized, not yet tessellated); info ``{"hair_prims", "lod", "lod_info"}``.
-    Raises InputError (unreadable stage, bad prims) or UsageError (ambiguous camera).
+    space, normalized, not yet tessellated); info ``{"hair_prims", "lod", "lod_info", "baked"}``,
+    ``baked`` a list of :class:`BakedHair` to interpolate (bakes on a stage without final hair).
+    Raises InputError (unreadable stage, bad prims) or UsageError (ambiguous camera, bad time).
     """
     settings = settings or PreviewSettings()
     file = os.fspath(path)
@@ -360,50 +519,89 @@ def read_scene(
     if resolution[0] < 1 or resolution[1] < 1:
         raise UsageError(f"{file}: resolution {resolution[0]}x{resolution[1]} must be at least 1x1")
 
-    choices = _choose_hair(stage, file, hair)
-    meshes = read_meshes(stage, file, settings.mesh_color)
-    # bounds for framing and LOD distances: level 0 of each LOD chain, all plain prims
+    if time is not None:
+        if not np.isfinite(float(time)):
+            raise UsageError(f"{file}: --frame {time} must be a finite time code")
+        time = float(time)
+        if stage.HasAuthoredTimeCodeRange() and not (
+            stage.GetStartTimeCode() <= time <= stage.GetEndTimeCode()
+        ):
+            notes.append(
+                f"frame {time:g} is outside the stage's time range {stage.GetStartTimeCode():g}.."
+                f"{stage.GetEndTimeCode():g} (values are held from the nearest sample)"
+            )
+    choices = _choose_hair(stage, file, hair, time)
+    meshes = read_meshes(stage, file, settings.mesh_color, time)
+    # bakes: the bake data, rest guides and posed guide points (the render interpolates them)
+    baked_inputs = {}
+    for choice in choices:
+        if choice.bake is not None:
+            baked_inputs[str(choice.bake.GetPath())] = _read_baked(stage, file, choice.bake, time)
+    # bounds for framing and LOD distances: level 0 of each LOD chain, a bake's guides, all plain prims
     frame_prims = []
     for choice in choices:
-        frame_prims += [choice.prims[0]] if choice.lod_root is not None else choice.prims
-    h_lo, h_hi = _world_box(frame_prims)
+        if choice.bake is not None:
+            frame_prims += baked_inputs[str(choice.bake.GetPath())][3]
+        else:
+            frame_prims += [choice.prims[0]] if choice.lod_root is not None else choice.prims
+    h_lo, h_hi = _world_box(frame_prims, time)
     m_lo, m_hi = meshes.bounds()
     lo, hi = np.minimum(h_lo, m_lo), np.maximum(h_hi, m_hi)
 
     cam_prim = _choose_camera_prim(stage, file, camera, rs)
     if cam_prim is not None:
-        cam = read_camera(cam_prim, file)
+        cam = read_camera(cam_prim, file, time)
     else:
         cam = auto_camera(lo, hi, up_axis, resolution[0], resolution[1])
         notes.append("no camera: automatic framing")
-    lights, light_notes = read_lights(stage)
+    lights, light_notes = read_lights(stage, time, file)
     notes += light_notes
 
     chosen: list[Usd.Prim] = []
     lod_info = {}
     level_used = -1
+    baked: list[BakedHair] = []
     for choice in choices:
+        if choice.bake is not None:
+            # interpolated on the fly: the recipe's LOD levels, chosen by the guides' distance
+            path_b = str(choice.bake.GetPath())
+            bake, rest, points, guide_prims = baked_inputs[path_b]
+            thresholds, num_levels = _bake_levels(bake)
+            b_lo, b_hi = _world_box(guide_prims, time)
+            target = 0.5 * (b_lo + b_hi) if (b_hi >= b_lo).all() else np.zeros(3)
+            distance = float(np.linalg.norm(target - cam.position))
+            level = choose_level(thresholds, distance, num_levels, settings.lod)
+            level_used = max(level_used, level)
+            baked.append(BakedHair(path_b, bake, rest, points, meters_per_unit, level))
+            lod_info[path_b] = {
+                "interpolated": True,
+                "levels": num_levels,
+                "thresholds": list(thresholds),
+                "distance": round(distance, 6),
+                "level": level,
+            }
+            continue
         if choice.lod_root is None:
             chosen += choice.prims
             continue
         thresholds, centre = _thresholds(choice.lod_root)
         if centre is not None:
-            m = _column(UsdGeom.XformCache(_time()).GetLocalToWorldTransform(choice.lod_root))
+            m = _column(UsdGeom.XformCache(_time(time)).GetLocalToWorldTransform(choice.lod_root))
             target = (m @ np.append(centre, 1.0))[:3]
         else:
-            b_lo, b_hi = _world_box([choice.prims[0]])
+            b_lo, b_hi = _world_box([choice.prims[0]], time)
             target = 0.5 * (b_lo + b_hi) if (b_hi >= b_lo).all() else np.zeros(3)
         distance = float(np.linalg.norm(target - cam.position))
         level = choose_level(thresholds, distance, len(choice.prims), settings.lod)
         level_used = max(level_used, level)
-        chosen.append(choice.prims[level])
+        chosen += level_curve_prims(choice.prims[level])
         lod_info[str(choice.lod_root.GetPath())] = {
             "levels": len(choice.prims),
             "thresholds": list(thresholds),
             "distance": round(distance, 6),
             "level": level,
         }
-    curves = _read_curves(chosen, file) if chosen else []
+    curves = _read_curves(chosen, file, time) if chosen else []
     scene = PreviewScene(
         camera=cam,
         lights=tuple(lights),
@@ -413,6 +611,12 @@ def read_scene(
         up_axis=up_axis,
         meters_per_unit=meters_per_unit,
         notes=tuple(notes),
+        time=time,
     )
-    info = {"hair_prims": tuple(str(p.GetPath()) for p in chosen), "lod": level_used, "lod_info": lod_info}
+    info = {
+        "hair_prims": tuple(str(p.GetPath()) for p in chosen) + tuple(b.path for b in baked),
+        "lod": level_used,
+        "lod_info": lod_info,
+        "baked": baked,
+    }
     return scene, curves, info
