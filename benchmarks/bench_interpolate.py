@@ -205,3 +205,7 @@ def million(groom) -> None:
         "the most the hair's interpolation and the USD write add on top (bounded by chunk_children "
         "once chunked, plus the output layer's copy of the bake data)."
     )
+
+
+if __name__ == "__main__":
+    main()

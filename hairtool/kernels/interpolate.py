@@ -15,29 +15,21 @@ def pad_lanes(a: np.ndarray) -> np.ndarray:
 
 @nb.njit(inline="always", fastmath=True)
 def _lane(s, a, rows, coefs):
-    """Component a of sum_i coefs[i] * rows[i][s]: the 12 guide terms and the clump's 3."""
+    """Component a of sum_i coefs[i] * rows[i][s]: the 12 guide terms and the clump's 3.
+
+    Summed as a balanced tree (per guide, then across): a left-to-right chain of 15 dependent
+    multiply-adds is latency-bound (4 cycles each), the tree has depth 5.
+    """
     p0, t0, n0, b0, p1, t1, n1, b1, p2, t2, n2, b2, cp, cn, cb = rows
     m0, mt0, cn0, cb0, m1, mt1, cn1, cb1, m2, mt2, cn2, cb2, alpha, ru, rv = coefs
-    return (
-        m0 * p0[s, a]
-        + mt0 * t0[s, a]
-        + cn0 * n0[s, a]
-        + cb0 * b0[s, a]
-        + m1 * p1[s, a]
-        + mt1 * t1[s, a]
-        + cn1 * n1[s, a]
-        + cb1 * b1[s, a]
-        + m2 * p2[s, a]
-        + mt2 * t2[s, a]
-        + cn2 * n2[s, a]
-        + cb2 * b2[s, a]
-        + alpha * cp[s, a]
-        + ru * cn[s, a]
-        + rv * cb[s, a]
-    )
+    s0 = (m0 * p0[s, a] + mt0 * t0[s, a]) + (cn0 * n0[s, a] + cb0 * b0[s, a])
+    s1 = (m1 * p1[s, a] + mt1 * t1[s, a]) + (cn1 * n1[s, a] + cb1 * b1[s, a])
+    s2 = (m2 * p2[s, a] + mt2 * t2[s, a]) + (cn2 * n2[s, a] + cb2 * b2[s, a])
+    sc = alpha * cp[s, a] + (ru * cn[s, a] + rv * cb[s, a])
+    return (s0 + s1) + (s2 + sc)
 
 
-@nb.njit(cache=True, parallel=True, fastmath=True)
+@nb.njit(cache=True, parallel=True, fastmath=True, _nrt=False)
 def interpolate_kernel(
     guide_p,
     guide_t,
