@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from hairtool.curves import Basis, Curves, Primvar
+from hairtool.kernels import shade as shade_kernels
 from hairtool.kernels import shadow as shadow_kernels
 from hairtool.preview import render as R
 from hairtool.preview.plan import plan_render
@@ -981,3 +982,27 @@ def test_golden_image_of_a_real_asset(tmp_path, regen_golden):
         atol=2e-3,
         regen=regen_golden,
     )
+
+
+def test_jitter_rotation_matches_libm_and_the_direct_shift():
+    """The shifted half-angles are rotations of precomputed cos/sin by the jitter: cos_sin (a
+    polynomial below SMALL_ANGLE) agrees with libm, and the rotated terms with the direct ones."""
+    xs = np.concatenate([np.linspace(-0.3, 0.3, 2001), [0.0, shade_kernels.SMALL_ANGLE * (1 - 1e-12)]])
+    got = np.array([shade_kernels.cos_sin(x) for x in xs])
+    np.testing.assert_allclose(got[:, 0], np.cos(xs), rtol=0, atol=3e-13)
+    np.testing.assert_allclose(got[:, 1], np.sin(xs), rtol=0, atol=3e-13)
+    m = R.pack_material(PreviewSettings(primary_shift=5.0, secondary_shift=9.0))
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        t, light, v = (x / np.linalg.norm(x) for x in rng.normal(size=(3, 3)))
+        jitter = rng.uniform(-0.2, 0.2)
+        b1 = m[shade_kernels.M_SHIFT1] + jitter
+        b2 = -m[shade_kernels.M_SHIFT2] + jitter
+        want = shade_kernels.kajiya_kay_terms(*t, *light, *v, b1, b2, 80.0, 20.0)
+        cj, sj = np.cos(2 * jitter), np.sin(2 * jitter)
+        c1 = m[shade_kernels.M_COS1] * cj - m[shade_kernels.M_SIN1] * sj
+        s1 = m[shade_kernels.M_SIN1] * cj + m[shade_kernels.M_COS1] * sj
+        c2 = m[shade_kernels.M_COS2] * cj - m[shade_kernels.M_SIN2] * sj
+        s2 = m[shade_kernels.M_SIN2] * cj + m[shade_kernels.M_COS2] * sj
+        got = shade_kernels.kajiya_kay_rotated(*t, *light, *v, c1, s1, c2, s2, 80.0, 20.0)
+        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)

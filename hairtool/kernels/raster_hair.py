@@ -52,7 +52,7 @@ from hairtool.kernels.shadow import pcf_visibility
 
 # numba's cache (cache=True) keys a kernel on the contents of the file that defines it, not on the
 # helpers it inlines from shade.py / shadow.py: change this stamp whenever those helpers change, or
-# a stale cached kernel keeps the old shading. Stamp: shading with dome and rect lights.
+# a stale cached kernel keeps the old shading. Stamp: shading with dome and rect lights; shifts as rotations (2).
 
 VIEW_FIELDS = 6
 V_WIDTH, V_HEIGHT, V_NEAR, V_FAR, V_PERSP, V_WSCALE = range(VIEW_FIELDS)

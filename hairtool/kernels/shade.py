@@ -52,7 +52,7 @@ LIGHT_FIELDS = 12
 L_KIND, L_X, L_Y, L_Z, L_R, L_G, L_B, L_RADIUS2, L_SLOT, L_NX, L_NY, L_NZ = range(LIGHT_FIELDS)
 DISTANT, SPHERE, DOME, RECT = 0, 1, 2, 3
 
-MATERIAL_FIELDS = 16
+MATERIAL_FIELDS = 18
 (
     M_DIFFUSE,
     M_AMBIENT,
@@ -68,9 +68,19 @@ MATERIAL_FIELDS = 16
     M_T2B,
     M_SHIFT1,
     M_SHIFT2,
-    M_UNUSED0,
-    M_UNUSED1,
+    M_COS1,  # cos and sin of 2 x the primary shift (precomputed: see shade_hair)
+    M_SIN1,
+    M_COS2,  # ... of 2 x (-secondary shift)
+    M_SIN2,
 ) = range(MATERIAL_FIELDS)
+
+
+def shift_rotations(material: np.ndarray) -> None:
+    """Fill M_COS1.. M_SIN2 of a material from its M_SHIFT1 / M_SHIFT2 (radians)."""
+    material[M_COS1] = math.cos(2.0 * material[M_SHIFT1])
+    material[M_SIN1] = math.sin(2.0 * material[M_SHIFT1])
+    material[M_COS2] = math.cos(-2.0 * material[M_SHIFT2])
+    material[M_SIN2] = math.sin(-2.0 * material[M_SHIFT2])
 
 
 # ---------------------------------------------------------------------------------------- hashing
@@ -101,11 +111,8 @@ def strand_bias_kernel(strand_ids, seed, amount, out):
 
 # ---------------------------------------------------------------------------------------- terms
 @njit(**INLINE)
-def kajiya_kay_terms(tx, ty, tz, lx, ly, lz, vx, vy, vz, b1, b2, p1, p2):
-    """(diffuse, primary, secondary) for unit T, L, V; peaks at half-angles b1 and b2 (radians).
-
-    Every term is in [0, 1]. b1 > 0 shifts toward the tip; pass b2 = -secondary_shift.
-    """
+def kajiya_kay_rotated(tx, ty, tz, lx, ly, lz, vx, vy, vz, c1, s1, c2, s2, p1, p2):
+    """:func:`kajiya_kay_terms` given (cos 2 b, sin 2 b) of both half-angle shifts."""
     s_i = tx * lx + ty * ly + tz * lz
     s_r = tx * vx + ty * vy + tz * vz
     s_i = min(1.0, max(-1.0, s_i))
@@ -115,11 +122,52 @@ def kajiya_kay_terms(tx, ty, tz, lx, ly, lz, vx, vy, vz, b1, b2, p1, p2):
     # cos and sin of theta_i + theta_r
     cos_sum = c_i * c_r - s_i * s_r
     sin_sum = s_i * c_r + c_i * s_r
-    x1 = cos_sum * math.cos(2.0 * b1) + sin_sum * math.sin(2.0 * b1)
-    x2 = cos_sum * math.cos(2.0 * b2) + sin_sum * math.sin(2.0 * b2)
+    x1 = cos_sum * c1 + sin_sum * s1
+    x2 = cos_sum * c2 + sin_sum * s2
     spec1 = math.pow(min(x1, 1.0), p1) if x1 > 0.0 else 0.0
     spec2 = math.pow(min(x2, 1.0), p2) if x2 > 0.0 else 0.0
     return c_i, spec1, spec2
+
+
+@njit(**INLINE)
+def kajiya_kay_terms(tx, ty, tz, lx, ly, lz, vx, vy, vz, b1, b2, p1, p2):
+    """(diffuse, primary, secondary) for unit T, L, V; peaks at half-angles b1 and b2 (radians).
+
+    Every term is in [0, 1]. b1 > 0 shifts toward the tip; pass b2 = -secondary_shift.
+    """
+    return kajiya_kay_rotated(
+        tx,
+        ty,
+        tz,
+        lx,
+        ly,
+        lz,
+        vx,
+        vy,
+        vz,
+        math.cos(2.0 * b1),
+        math.sin(2.0 * b1),
+        math.cos(2.0 * b2),
+        math.sin(2.0 * b2),
+        p1,
+        p2,
+    )
+
+
+#: Below this |2 x jitter| (radians) its cosine and sine come from their Taylor polynomials (error
+#: < 3e-13), above it from libm.
+SMALL_ANGLE = 0.25
+
+
+@njit(**INLINE)
+def cos_sin(x):
+    """(cos x, sin x); a short polynomial for the small angles tangent jitter makes."""
+    if abs(x) < SMALL_ANGLE:
+        x2 = x * x
+        c = 1.0 - x2 * (0.5 - x2 * (1.0 / 24.0 - x2 * (1.0 / 720.0 - x2 * (1.0 / 40320.0))))
+        sn = x * (1.0 - x2 * (1.0 / 6.0 - x2 * (1.0 / 120.0 - x2 * (1.0 / 5040.0 - x2 * (1.0 / 362880.0)))))
+        return c, sn
+    return math.cos(x), math.sin(x)
 
 
 @njit(**INLINE)
@@ -155,8 +203,13 @@ def shade_hair(px, py, pz, tx, ty, tz, vx, vy, vz, br, bg, bb, vis, jitter, ligh
     """
     kd = material[M_DIFFUSE]
     ka = material[M_AMBIENT]
-    b1 = material[M_SHIFT1] + jitter
-    b2 = -material[M_SHIFT2] + jitter
+    # the shifted half-angles b + jitter as rotations: the shifts' cos/sin come precomputed, the
+    # jitter's once per point (not four trigonometric calls per light)
+    cj, sj = cos_sin(2.0 * jitter)
+    c1 = material[M_COS1] * cj - material[M_SIN1] * sj
+    s1 = material[M_SIN1] * cj + material[M_COS1] * sj
+    c2 = material[M_COS2] * cj - material[M_SIN2] * sj
+    s2 = material[M_SIN2] * cj + material[M_COS2] * sj
     p1 = material[M_P1]
     p2 = material[M_P2]
     k1 = material[M_K1]
@@ -174,12 +227,12 @@ def shade_hair(px, py, pz, tx, ty, tz, vx, vy, vz, br, bg, bb, vis, jitter, ligh
             b += lights[k, L_B] * kd * bb
             continue
         lx, ly, lz, er, eg, eb = light_at(lights, k, px, py, pz)
-        diffuse, spec1, spec2 = kajiya_kay_terms(tx, ty, tz, lx, ly, lz, vx, vy, vz, b1, b2, p1, p2)
-        s1 = k1 * spec1
-        s2 = k2 * spec2
-        r += v * er * (kd * diffuse * br + s1 * material[M_C1R] + s2 * material[M_T2R] * br)
-        g += v * eg * (kd * diffuse * bg + s1 * material[M_C1G] + s2 * material[M_T2G] * bg)
-        b += v * eb * (kd * diffuse * bb + s1 * material[M_C1B] + s2 * material[M_T2B] * bb)
+        diffuse, spec1, spec2 = kajiya_kay_rotated(tx, ty, tz, lx, ly, lz, vx, vy, vz, c1, s1, c2, s2, p1, p2)
+        h1 = k1 * spec1
+        h2 = k2 * spec2
+        r += v * er * (kd * diffuse * br + h1 * material[M_C1R] + h2 * material[M_T2R] * br)
+        g += v * eg * (kd * diffuse * bg + h1 * material[M_C1G] + h2 * material[M_T2G] * bg)
+        b += v * eb * (kd * diffuse * bb + h1 * material[M_C1B] + h2 * material[M_T2B] * bb)
     return r, g, b
 
 

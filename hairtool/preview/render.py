@@ -632,6 +632,7 @@ def pack_material(settings: PreviewSettings) -> np.ndarray:
     m[_shade.M_T2R : _shade.M_T2B + 1] = settings.secondary_tint
     m[_shade.M_SHIFT1] = math.radians(settings.primary_shift)
     m[_shade.M_SHIFT2] = math.radians(settings.secondary_shift)
+    _shade.shift_rotations(m)
     return m
 
 
