@@ -32,7 +32,7 @@ from hairtool.geometry import (
     rotation_minimizing_frames,
     tessellate,
 )
-from hairtool.kernels.interpolate import interpolate_kernel, pad_lanes
+from hairtool.kernels.interpolate import interpolate_kernel, make_scratch, to_soa
 
 
 @dataclass(frozen=True, eq=False)
@@ -260,8 +260,8 @@ class Interpolator:
         step = chunk or recipe["output"].get("chunk_children", 100_000)
         mult = np.broadcast_to(np.asarray(width_multiplier, dt), (n,))
         frame0 = np.ascontiguousarray(_frame_at_root(centres, np.arange(len(centres.points))))
-        lanes = [
-            pad_lanes(a)
+        soa = [
+            to_soa(a)
             for a in (
                 shapes.points,
                 shapes.tangents,
@@ -272,10 +272,11 @@ class Interpolator:
                 centres.binormals,
             )
         ]
+        scratch = make_scratch(s_count)
         for start in range(0, n, step):
             sl = slice(start, min(start + step, n))
             interpolate_kernel(
-                *lanes,
+                *soa,
                 per_child["guide_indices"][sl],
                 per_child["guide_weights"][sl],
                 per_child["child_offsets"][sl],
@@ -292,6 +293,7 @@ class Interpolator:
                 float(width_root),
                 np.ascontiguousarray(per_child["width_scale"][sl] * mult[sl], dt),
                 width_profile,
+                scratch,
                 out_points[sl],
                 out_widths[sl],
             )

@@ -13,7 +13,7 @@ from golden import assert_golden
 
 from hairtool.bake import bake
 from hairtool.interpolate import Interpolator, guide_shapes
-from hairtool.kernels.interpolate import interpolate_kernel, pad_lanes
+from hairtool.kernels.interpolate import interpolate_kernel, make_scratch, to_soa
 from hairtool.lod import plan_levels
 from hairtool.recipe import load_recipe, recipe_to_dict
 from hairtool.spatial import ScalpLocator
@@ -130,8 +130,8 @@ def test_kernel_matches_numpy_twin():
     )
     out_p = np.empty((n, s, 3))
     out_w = np.empty((n, s))
-    padded = [pad_lanes(a) for a in args[:7]]
-    interpolate_kernel(*padded, *args[7:], out_p, out_w)
+    padded = [to_soa(a) for a in args[:7]]
+    interpolate_kernel(*padded, *args[7:], make_scratch(s), out_p, out_w)
     want_p, want_w = kernel_twin(*args)
     np.testing.assert_allclose(out_p, want_p, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(out_w, want_w, rtol=1e-12)
@@ -140,7 +140,7 @@ def test_kernel_matches_numpy_twin():
     mixed = [a.astype(np.float32) if i in per_child else a for i, a in enumerate(args)]
     out_p32 = np.empty((n, s, 3), np.float32)
     out_w32 = np.empty((n, s), np.float32)
-    interpolate_kernel(*padded, *mixed[7:], out_p32, out_w32)
+    interpolate_kernel(*padded, *mixed[7:], make_scratch(s), out_p32, out_w32)
     want_p, want_w = kernel_twin(
         *(a.astype(np.float64) if i in per_child else a for i, a in enumerate(mixed))
     )
