@@ -13,8 +13,14 @@ def to_soa(a: np.ndarray) -> np.ndarray:
 
 
 def make_scratch(num_samples: int) -> np.ndarray:
-    """The kernel's per-thread scratch: (threads, 5, S) float64 (deviation u, v and x, y, z)."""
-    return np.zeros((nb.get_num_threads(), 5, num_samples), np.float64)
+    """The kernel's per-thread scratch: (threads, 6, S') float64, rows deviation u, v and x, y, z.
+
+    S' is S rounded up to whole 64-byte cache lines and the sixth row is an unused gap, so no
+    cache line holds two threads' rows (false sharing made two threads slower than one at S = 4).
+    """
+    per_line = 8
+    padded = -(-max(num_samples, 1) // per_line) * per_line
+    return np.zeros((nb.get_num_threads(), 6, padded), np.float64)
 
 
 @nb.njit(cache=True, parallel=True, fastmath=True, _nrt=False)
@@ -56,7 +62,7 @@ def interpolate_kernel(
     clump_frame0 (K,3,3) the centres' root frames (rows T, N, B), profile (S,) clump radius scale
     along the length. combination (N,). deviation (N,M,2), envelope (S,) = s^power, modes_table
     (M,S), guide_length (G,). width_root scalar, width_scale (N,), width_profile (S,). scratch
-    (threads,5,S) float64 (:func:`make_scratch`). out_points (N,S,3), out_widths (N,S).
+    (threads,6,S' >= S) float64 (:func:`make_scratch`). out_points (N,S,3), out_widths (N,S).
 
     Per child and sample, with alpha the combination, m_j = w_j (1 - alpha) and (du, dv) the
     deviation at s, the point is
