@@ -61,8 +61,15 @@ def main() -> None:
             "## `hairtool bake` end to end, 100k children (read, validate, bake, interpolate, write .usdc)\n"
         )
         rows = []
-        for run in ("first", "second"):
-            out = os.path.join(tmp, f"b_{run}.usdc")
+        cold = os.path.join(tmp, "numba_cache")
+        runs = (
+            ("empty numba cache (every kernel compiles: once per install)", {"NUMBA_CACHE_DIR": cold}),
+            ("then with the cache it filled", {"NUMBA_CACHE_DIR": cold}),
+            ("first, the usual cache", {}),
+            ("second", {}),
+        )
+        for i, (run, extra_env) in enumerate(runs):
+            out = os.path.join(tmp, f"b_{i}.usdc")
             t0 = time.perf_counter()
             proc = subprocess.run(
                 [sys.executable, "-m", "hairtool", "bake", path, "-o", out, "--children", "100000", "--json"],
@@ -70,6 +77,7 @@ def main() -> None:
                 capture_output=True,
                 text=True,
                 cwd=REPO,
+                env={**os.environ, **extra_env},
             )
             wall = time.perf_counter() - t0
             import json
