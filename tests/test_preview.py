@@ -1006,3 +1006,34 @@ def test_jitter_rotation_matches_libm_and_the_direct_shift():
         s2 = m[shade_kernels.M_SIN2] * cj + m[shade_kernels.M_COS2] * sj
         got = shade_kernels.kajiya_kay_rotated(*t, *light, *v, c1, s1, c2, s2, 80.0, 20.0)
         np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
+
+
+def test_triangles_sharing_an_edge_leave_no_crack():
+    """Rectangles split on their diagonal at coordinates that are not exact in binary (a projected
+    grid): every sample centre inside the rectangle is covered (the diagonal's centres were once
+    missed by both triangles, each edge function rounding to a tiny negative)."""
+    from hairtool.kernels.raster_hair import raster_triangles_in_tile
+
+    rng = np.random.default_rng(2)
+    n = 48
+    for _ in range(200):
+        x0, y0 = rng.integers(0, 10) / 3, rng.integers(0, 10) / 3
+        w = rng.integers(6, 30)
+        h = w * rng.choice([1, 2]) // rng.choice([1, 2])
+        step = rng.choice([1 / 3, 2 / 3, 1 / 7, 0.1]) * 3
+        x1, y1 = x0 + w * step, y0 + h * step
+        tris = np.ones((2, 3, 3))
+        tris[0, :, :2] = [(x0, y0), (x1, y0), (x1, y1)]
+        tris[1, :, :2] = [(x0, y0), (x1, y1), (x0, y1)]
+        if rng.random() < 0.5:  # the other winding
+            tris = tris[:, ::-1].copy()
+        z = np.full(n * n, np.inf)
+        tid = np.full(n * n, -1, np.int64)
+        b1, b2 = np.zeros(n * n), np.zeros(n * n)
+        raster_triangles_in_tile(0, 2, np.arange(2), tris, False, 0, 0, n, n, n, z, tid, b1, b2)
+        centres = np.arange(n) + 0.5
+        inside = ((centres > x0) & (centres < x1))[None, :] & ((centres > y0) & (centres < y1))[:, None]
+        assert (tid.reshape(n, n)[inside] >= 0).all()
+        covered = tid >= 0
+        assert np.isfinite(z[covered]).all() and (b1[covered] >= 0).all() and (b2[covered] >= 0).all()
+        assert (b1[covered] + b2[covered] <= 1 + 1e-12).all()

@@ -361,13 +361,24 @@ def bin_triangles_kernel(chunk_bounds, tri_screen, view, tile_samples, ntx, nty,
 
 
 # ---------------------------------------------------------------------------------------- triangles
+@njit(**INLINE)
+def edge_function(x0, y0, x1, y1, px, py):
+    """(v1 - v0) x (p - v0) of the directed edge v0 -> v1, twice the signed area of (v0, v1, p):
+    computed from the lexicographically smaller end, so the reversed edge gives exactly its
+    negation (the rasterizer's watertightness on shared edges rests on it)."""
+    if x0 > x1 or (x0 == x1 and y0 > y1):
+        return -((x0 - x1) * (py - y1) - (y0 - y1) * (px - x1))
+    return (x1 - x0) * (py - y0) - (y1 - y0) * (px - x0)
+
+
 @njit(**CALL)
 def raster_triangles_in_tile(
     t0, t1, items, tri_screen, persp, sx0, sy0, sx1, sy1, stride, zbuf, tri_id, bary1, bary2
 ):
     """Nearest triangle per sample of the tile [sx0, sx1) x [sy0, sy1) (samples): depth, id and
-    perspective-correct barycentrics of corners 1 and 2. Inclusive edges (a shared edge's samples
-    are claimed by both triangles; the depth test keeps one)."""
+    perspective-correct barycentrics of corners 1 and 2. Inclusive, watertight edges (a shared
+    edge's samples are claimed by at least one of its triangles, by both when exactly on it; the
+    depth test keeps one)."""
     for it in range(t0, t1):
         f = items[it]
         ax, ay, az = tri_screen[f, 0, 0], tri_screen[f, 0, 1], tri_screen[f, 0, 2]
@@ -385,12 +396,19 @@ def raster_triangles_in_tile(
             py = iy + 0.5
             for ix in range(lo_x, hi_x + 1):
                 px = ix + 0.5
-                # barycentrics by edge functions, sign-normalized by the area
-                wa = ((bx - px) * (cy - py) - (by - py) * (cx - px)) * inv_area
-                wb = ((cx - px) * (ay - py) - (cy - py) * (ax - px)) * inv_area
-                wc = 1.0 - wa - wb
+                # barycentrics by edge functions, sign-normalized by the area. Each edge function is
+                # evaluated from its two ends in a canonical order (edge_function), so the two
+                # triangles of a shared edge get exactly opposite values there: a sample centre on
+                # it is claimed by at least one (no cracks; the depth test keeps one)
+                wa = edge_function(bx, by, cx, cy, px, py) * inv_area
+                wb = edge_function(cx, cy, ax, ay, px, py) * inv_area
+                wc = edge_function(ax, ay, bx, by, px, py) * inv_area
                 if wa < 0.0 or wb < 0.0 or wc < 0.0:
                     continue
+                norm = wa + wb + wc  # 1 up to rounding
+                wa /= norm
+                wb /= norm
+                wc /= norm
                 if persp:
                     ia = wa / az
                     ib = wb / bz
