@@ -240,7 +240,6 @@ def test_rect_light_lights_a_plane_from_its_centre_with_cosine_falloff():
         ..., None
     ] * base
     on_quad = (np.abs(pts[..., 0]) < 10) & (np.abs(pts[..., 1]) < 10)
-    on_quad &= pts[..., 0] != pts[..., 1]  # samples on the triangles' shared edge may be missed (a crack)
     np.testing.assert_allclose(fb.rgba[on_quad][:, :3], want[on_quad], rtol=1e-5)
     behind = on_quad & (cos_e < 0)  # the plane behind the light gets only the ambient term
     assert behind.sum() > 20 and (on_quad & (cos_e > 0.1)).sum() > 20
@@ -370,7 +369,6 @@ def test_depth_and_shadow_aovs():
     assert np.array_equal(z, fb.depth)
     pts = _plane_pixels()
     on_quad = (np.abs(pts[..., 0]) < 10) & (np.abs(pts[..., 1]) < 10)
-    on_quad &= pts[..., 0] != pts[..., 1]  # (the triangles' shared edge may crack)
     strand = (np.abs(pts[..., 0]) < 1.0) & (np.abs(pts[..., 1]) < 5.0)  # fully covered by the strand
     hair_edge = (np.abs(pts[..., 0]) < 2.0) & (np.abs(pts[..., 1]) < 6.5)
     empty = (np.abs(pts[..., 0]) > 10) | (np.abs(pts[..., 1]) > 10)
