@@ -499,3 +499,20 @@ def test_camera_and_lights_follow_the_frame(tmp_path):
     assert np.allclose(first.camera.position, (0, 0.5, 5)) and np.allclose(last.camera.position, (2, 0.5, 5))
     assert first.lights[0].intensity == 1.0 and last.lights[0].intensity == 3.0
     assert c1[0].points[0, 0] == 0.0 and c10[0].points[0, 0] == 1.0 and last.time == 10.0
+
+
+def test_grazing_light_does_not_shadow_a_plane_by_itself():
+    """Normal-offset lookups: a lit plane stays fully lit from 0 to 85 degrees incidence (without the
+    offset the PCF disk read 0.57 visible on average at 85 degrees)."""
+    for deg in (0, 45, 60, 75, 85):
+        a = math.radians(deg)
+        shaded = []
+        for shadow in (True, False):
+            light = Light(
+                kind="distant", direction=tuple(unit((math.sin(a), 0.0, -math.cos(a)))), shadow=shadow
+            )
+            scene = scene_of(hair=None, mesh=quad(), lights=[light])
+            fb = R.render(scene, replace(EXACT, shadow_resolution=256, ambient=0.0))
+            shaded.append(fb.rgba[..., 0][np.isfinite(fb.depth)])
+        assert shaded[1].min() > 0.0
+        np.testing.assert_allclose(shaded[0], shaded[1], rtol=1e-6), deg

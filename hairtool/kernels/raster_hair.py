@@ -48,11 +48,11 @@ from hairtool.kernels.shade import (
     shade_hair,
     shade_mesh,
 )
-from hairtool.kernels.shadow import pcf_visibility
+from hairtool.kernels.shadow import pcf_visibility, receiver_offset
 
 # numba's cache (cache=True) keys a kernel on the contents of the file that defines it, not on the
 # helpers it inlines from shade.py / shadow.py: change this stamp whenever those helpers change, or
-# a stale cached kernel keeps the old shading. Stamp: shading with dome and rect lights; shifts as rotations (2).
+# a stale cached kernel keeps the old shading. Stamp: shading with dome and rect lights; shifts as rotations; receiver offset.
 
 VIEW_FIELDS = 6
 V_WIDTH, V_HEIGHT, V_NEAR, V_FAR, V_PERSP, V_WSCALE = range(VIEW_FIELDS)
@@ -575,15 +575,17 @@ def shade_mesh_sample(
         if slot < 0:
             vis[k] = 1.0
         else:
+            # looked up off the surface (normal-offset shadows: no self-shadowing at grazing light)
+            qx, qy, qz = receiver_offset(light_depth_row[slot], light_params[slot], px, py, pz, nx, ny, nz)
             vis[k] = pcf_visibility(
                 smaps[slot],
                 light_clip[slot],
                 light_depth_row[slot],
                 light_params[slot],
                 taps[slot],
-                px,
-                py,
-                pz,
+                qx,
+                qy,
+                qz,
             )
     return shade_mesh(px, py, pz, nx, ny, nz, vx, vy, vz, br, bg, bb, vis, lights, material)
 

@@ -13,9 +13,16 @@ Visibility = 1 - (weighted occluded taps) / taps, in [0, 1]. A point
 outside the map, or behind no occluder, is lit.
 
 ``params`` (PARAM_FIELDS,) float64 per light: [1 perspective / 0 orthographic, constant bias,
-bias per unit depth (perspective texels grow with depth), radius (texels, informative), sigma_a
-(0: plain)]. ``taps`` (T, 2) float64 are the offsets already scaled to texels
-(``pcf_taps(T) * radius``).
+bias per unit depth (perspective texels grow with depth), radius (texels), sigma_a (0: plain),
+texel size (world) constant and per unit depth].
+
+A surface seen at a grazing angle by the light would shadow itself inside the PCF disk (at 60
+degrees, a lit plane read 0.84 visible on average, at 75 degrees 0.65): a receiver with a normal is
+looked up from a point moved off its surface, toward the light, by the disk's radius plus one texel
+(:func:`receiver_offset`), which keeps the whole disk in front of the plane at every angle. Hair has
+no normal and keeps the plain lookup (its self-shadowing is wanted).
+
+``taps`` (T, 2) float64 are the offsets already scaled to texels (``pcf_taps(T) * radius``).
 """
 
 from __future__ import annotations
@@ -33,8 +40,12 @@ INLINE = {"cache": True, "error_model": "numpy", "inline": "always"}
 CALL = {"cache": True, "error_model": "numpy", "_nrt": False}
 KERNEL = {"cache": True, "parallel": True, "error_model": "numpy", "_nrt": False}
 
-PARAM_FIELDS = 5
-P_PERSP, P_BIAS0, P_BIAS1, P_RADIUS, P_SIGMA = range(PARAM_FIELDS)
+PARAM_FIELDS = 7
+P_PERSP, P_BIAS0, P_BIAS1, P_RADIUS, P_SIGMA, P_TEXEL0, P_TEXEL1 = range(PARAM_FIELDS)
+
+#: Receivers with a normal (meshes) are looked up this many texels beyond the PCF radius off their
+#: surface (normal-offset shadows, :func:`receiver_offset`).
+NORMAL_OFFSET_TEXELS = 1.0
 
 #: sigma_a * depth past which an absorption-weighted tap counts as fully occluded (exp(-9) = 1.2e-4).
 ABSORBED = 9.0
@@ -88,6 +99,24 @@ def exp_neg(x):
         )
     )
     return p * _INV_POW2[k]
+
+
+@njit(**INLINE)
+def receiver_offset(depth_row, params, px, py, pz, nx, ny, nz):
+    """Point p of a surface with unit normal n moved along n, toward the light, by (PCF radius +
+    NORMAL_OFFSET_TEXELS) texels at p's depth: where the lookup of a receiver with a normal is made.
+
+    A point at height o above a plane tilted by theta to the light is o / cos(theta) in front of the
+    plane along the light, and the plane rises by R tan(theta) across a disk of radius R: o >= R keeps
+    every tap in front of it whatever theta (the depth bias then only covers the map's quantization).
+    """
+    depth = -(depth_row[0] * px + depth_row[1] * py + depth_row[2] * pz + depth_row[3])
+    texel = params[P_TEXEL0] + params[P_TEXEL1] * max(depth, 0.0)
+    o = (params[P_RADIUS] + NORMAL_OFFSET_TEXELS) * texel
+    # the light looks along -depth_row[:3]: turn n toward it
+    if nx * depth_row[0] + ny * depth_row[1] + nz * depth_row[2] < 0.0:
+        o = -o
+    return px + o * nx, py + o * ny, pz + o * nz
 
 
 @njit(**INLINE)

@@ -402,9 +402,12 @@ def shadow_params(
     if cam.projection == "orthographic":
         texel = cam.horizontal_aperture * APERTURE_UNIT / view.width
         params[_shadow.P_BIAS0] = bias * texel
+        params[_shadow.P_TEXEL0] = texel
     else:
         params[_shadow.P_PERSP] = 1.0
-        params[_shadow.P_BIAS1] = bias * cam.horizontal_aperture / cam.focal_length / view.width
+        texel_per_depth = cam.horizontal_aperture / cam.focal_length / view.width
+        params[_shadow.P_BIAS1] = bias * texel_per_depth
+        params[_shadow.P_TEXEL1] = texel_per_depth
     params[_shadow.P_RADIUS] = radius
     params[_shadow.P_SIGMA] = sigma_a
     return params
