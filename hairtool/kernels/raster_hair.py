@@ -610,6 +610,23 @@ def thin_param(ix, iy, x0, y0, dx, dy, inv_len2, last):
 
 
 @njit(**INLINE)
+def _coverage_passes(
+    ix, iy, alpha, sx0, sy0, pix_x0, pix_y0, width, n, n2, rot_scale, hash_strand, lut_div, lut_mod
+):
+    """Alpha to coverage: does sample (ix, iy) keep a fragment of this alpha? The n*n samples of a
+    pixel get thresholds j / n2 rotated by a per-(strand, pixel) offset, so about alpha * n2 of
+    them pass (stratified)."""
+    lx = ix - sx0
+    ly = iy - sy0
+    pixel = (pix_y0 + lut_div[ly]) * width + pix_x0 + lut_div[lx]
+    hsh = mix64(hash_strand + np.uint64(pixel) * np.uint64(0xD1B54A32D192ED03))
+    thr = (lut_mod[ly] * n + lut_mod[lx]) + float(hsh >> np.uint64(11)) * rot_scale
+    if thr >= n2:
+        thr -= n2
+    return alpha * n2 > thr
+
+
+@njit(**INLINE)
 def _fragment(
     ix,
     iy,
@@ -651,6 +668,23 @@ def _fragment(
     near, far, n2, rot_scale = limits
     if alpha <= 0.0:
         return
+    if not kbuffer and not opacity_per_vertex:
+        # alpha to coverage with one opacity per strand: the final alpha is known before the depth,
+        # so the threshold (which rejects 1 - alpha of thin hair's fragments) goes first; the same
+        # tests as below, in an order that skips the depth's division for most fragments
+        alpha *= op_a
+        if alpha < MIN_ALPHA or not _coverage_passes(
+            ix, iy, alpha, sx0, sy0, pix_x0, pix_y0, width, n, n2, rot_scale, hash_strand, lut_div, lut_mod
+        ):
+            return
+        s = (iy - sy0) * stride + (ix - sx0)
+        z = depth_at(tt, z0, z1, iz0, iz1, persp)
+        if z >= mesh_z[s] or z < near or z > far or z >= frag_z[s]:
+            return
+        frag_z[s] = z
+        frag_seg[s] = k
+        frag_u[s] = param_at(tt, z, iz1, ta, tb, persp)
+        return
     s = (iy - sy0) * stride + (ix - sx0)
     z = depth_at(tt, z0, z1, iz0, iz1, persp)
     if z >= mesh_z[s] or z < near or z > far:
@@ -665,16 +699,9 @@ def _fragment(
     if alpha < MIN_ALPHA:
         return
     if not kbuffer:
-        # stratified threshold: the n*n samples of a pixel get thresholds j / n2 rotated by a
-        # per-(strand, pixel) offset, so about alpha * n2 of them pass
-        lx = ix - sx0
-        ly = iy - sy0
-        pixel = (pix_y0 + lut_div[ly]) * width + pix_x0 + lut_div[lx]
-        hsh = mix64(hash_strand + np.uint64(pixel) * np.uint64(0xD1B54A32D192ED03))
-        thr = (lut_mod[ly] * n + lut_mod[lx]) + float(hsh >> np.uint64(11)) * rot_scale
-        if thr >= n2:
-            thr -= n2
-        if alpha * n2 > thr:
+        if _coverage_passes(
+            ix, iy, alpha, sx0, sy0, pix_x0, pix_y0, width, n, n2, rot_scale, hash_strand, lut_div, lut_mod
+        ):
             frag_z[s] = z
             frag_seg[s] = k
             frag_u[s] = u
