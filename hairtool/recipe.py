@@ -521,7 +521,23 @@ def _build(raw: Any, *, source: str, base: Path, override_paths: list[KeyPath], 
             issues += _file_issues(raw, written, broken)
     if issues:
         _raise(issues, source, override_paths)
+    _inherit_points(raw)
     return _to_value(raw, recipe_schema(), ())
+
+
+def _inherit_points(raw: dict) -> None:
+    """LOD levels that do not set ``points`` take ``output.points_per_child`` where the recipe sets it
+    (so ``--set output.points_per_child=32`` gives 32 points at full detail, not the level default)."""
+    points = raw.get("output", {}).get("points_per_child")
+    if points is None:
+        return
+    if "lod" not in raw:
+        raw["lod"] = [dict(level) for level in recipe_schema()["properties"]["lod"]["default"]]
+        for level in raw["lod"]:
+            level["points"] = points
+        return
+    for level in raw["lod"]:
+        level.setdefault("points", points)
 
 
 def _raise(issues: list[tuple], source: str, override_paths: list[KeyPath]) -> None:

@@ -787,3 +787,14 @@ def test_docs_are_generated_from_the_schema(regen_golden):
             assert f"\n## [{path[0]}]\n" in text or f"\n## [[{path[0]}]]\n" in text, path
         elif "default" in sub:
             assert f"| `{path[-1]}` |" in text, path
+
+
+def test_lod_levels_without_points_take_points_per_child():
+    """``--set output.points_per_child=32`` gives 32 points at full detail (it once gave the level
+    default, 16); levels that set their own points keep them."""
+    assert [lv.points for lv in load_recipe(None, {"output.points_per_child": 32}).lod] == [32]
+    assert [lv.points for lv in load_recipe(None, {}).lod] == [16]
+    overrides = {"output.points_per_child": 24, "lod.0.points": 12}
+    assert [lv.points for lv in load_recipe(None, overrides).lod] == [12]
+    example = load_recipe(REPO / "sample_assets" / "example_recipe.toml", {"output.points_per_child": 24})
+    assert [lv.points for lv in example.lod] == [16, 8, 4]  # set in the file
