@@ -56,7 +56,7 @@ DEFAULT_SHOW = ("guides", "hair", "scalp", "density")
 COLOR_BY = ("guide", "clump", "weight", "lod")
 
 #: The install hint every "pyvista missing" error names.
-VIZ_EXTRA = "pip install 'hairtool[viz]'"
+VIZ_EXTRA = "pip install 'hairtool[viz]' (from a checkout: pip install -e \".[viz]\")"
 
 BACKGROUND = "#1b1d23"
 SCALP_COLOR = "#c8b4a0"
