@@ -516,3 +516,10 @@ def test_grazing_light_does_not_shadow_a_plane_by_itself():
             shaded.append(fb.rgba[..., 0][np.isfinite(fb.depth)])
         assert shaded[1].min() > 0.0
         np.testing.assert_allclose(shaded[0], shaded[1], rtol=1e-6), deg
+        # the shadow AOV is the visibility the shading used: lit too
+        light = Light(kind="distant", direction=tuple(unit((math.sin(a), 0.0, -math.cos(a)))), shadow=True)
+        fb = R.render(
+            scene_of(hair=None, mesh=quad(), lights=[light]),
+            replace(EXACT, shadow_resolution=256, aovs=("shadow",)),
+        )
+        assert np.all(fb.aovs["shadow"] == 1.0), deg

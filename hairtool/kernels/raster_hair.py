@@ -799,9 +799,12 @@ def raster_tiles_kernel(
     # output
     out_rgba,
     out_depth,
+    out_shadow,
 ):
     """Rasterize, composite and box-filter every tile into out_rgba (H, W, 4) float32 (linear RGB
-    premultiplied by A, A the coverage) and out_depth (H, W) float32 (nearest view depth, inf).
+    premultiplied by A, A the coverage) and out_depth (H, W) float32 (nearest view depth, inf);
+    out_shadow (H, W) float32, or (0, 0) when not asked for: the visibility from the light of shadow
+    slot 0 that the shading used at the pixel's front-most sample (1 where nothing was drawn).
 
     Coverage: a ribbon at most one sample high in every column it crosses is "thin": each column gets
     its exact covered area (width x column height), on the sample holding the axis (alpha to
@@ -828,6 +831,13 @@ def raster_tiles_kernel(
     lut_div = s_lut[0]  # sample offset in a tile -> pixel offset, and sample index in its pixel
     lut_mod = s_lut[1]
     limits = (near, far, float(n2), rot_scale)
+    # the light of shadow slot 0 (the shadow AOV's), -1 if none or not asked for
+    k0 = -1
+    if out_shadow.shape[0] > 0:
+        for k in range(lights.shape[0]):
+            if lights[k, L_SLOT] == 0.0:
+                k0 = k
+                break
     for oi in prange(len(tile_order)):
         t = tile_order[oi]
         tid = get_thread_id()
@@ -1035,6 +1045,7 @@ def raster_tiles_kernel(
                 acc_b = 0.0
                 acc_a = 0.0
                 zmin = np.inf
+                vis_front = 1.0  # shadow AOV: visibility at the front-most sample so far
                 for sj in range(n):
                     for si in range(n):
                         six = px * n + si
@@ -1075,6 +1086,8 @@ def raster_tiles_kernel(
                                     vis,
                                 )
                                 trans = 0.0
+                                if k0 >= 0 and frag_z[s] < zmin:
+                                    vis_front = vis[k0]
                                 zmin = min(zmin, frag_z[s])
                         else:
                             base = s * kcap
@@ -1113,6 +1126,8 @@ def raster_tiles_kernel(
                                 cg += trans * fa * hg
                                 cb += trans * fa * hb
                                 trans *= 1.0 - fa
+                                if k0 >= 0 and q == 0 and frag_z[base] < zmin:
+                                    vis_front = vis[k0]
                             if cnt > 0:
                                 zmin = min(zmin, frag_z[base])
                             if tail_sum[s] > 0.0:
@@ -1145,6 +1160,8 @@ def raster_tiles_kernel(
                             cg += trans * mg
                             cb += trans * mb
                             trans = 0.0
+                            if k0 >= 0 and mesh_z[s] < zmin:
+                                vis_front = vis[k0]
                             zmin = min(zmin, mesh_z[s])
                         acc_r += cr
                         acc_g += cg
@@ -1156,6 +1173,8 @@ def raster_tiles_kernel(
                 out_rgba[py, px, 2] = acc_b * inv
                 out_rgba[py, px, 3] = acc_a * inv
                 out_depth[py, px] = zmin
+                if k0 >= 0:
+                    out_shadow[py, px] = vis_front
 
 
 # ---------------------------------------------------------------------------------------- shadow maps

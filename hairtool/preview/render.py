@@ -746,6 +746,7 @@ def render(
     rgba = np.zeros((height, width, 4), dtype=np.float32)
     depth = np.full((height, width), np.inf, dtype=np.float32)
     aovs: dict[str, np.ndarray] = {}
+    shadow_aov = np.ones((height, width) if "shadow" in plan.aovs else (0, 0), dtype=np.float32)
 
     for p in plan.passes:
         name = p.name
@@ -870,28 +871,14 @@ def render(
                         *scratch,
                         rgba,
                         depth,
+                        shadow_aov,
                     )
             elif name == "aov_depth":
                 aovs["depth"] = depth.copy()  # view depth, +inf where nothing was drawn
             elif name == "aov_shadow":
-                visibility = np.ones((height, width), dtype=np.float32)
-                if plan.shadow_lights and shadow_maps:
-                    slot = 0  # the first shadow-casting light
-                    finite = np.isfinite(depth)
-                    if finite.any():
-                        pts = unproject_pixels(main_view.camera, width, height, depth)[finite]
-                        vis = np.empty(len(pts))
-                        _shadow.points_visibility_kernel(
-                            np.ascontiguousarray(pts),
-                            smaps[slot],
-                            light_clip[slot],
-                            light_depth_row[slot],
-                            light_params[slot],
-                            taps[slot],
-                            vis,
-                        )
-                        visibility[finite] = vis
-                aovs["shadow"] = visibility
+                # written by the raster pass: the visibility the shading used at each pixel's front-most
+                # sample, from the first shadow-casting light (1 where nothing was drawn or none casts)
+                aovs["shadow"] = shadow_aov if len(shadow_aov) else np.ones((height, width), np.float32)
             else:  # a pass the plan knows and this function does not: a programming error
                 raise AssertionError(f"unknown pass {name!r}")
     return Framebuffer(
