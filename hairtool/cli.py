@@ -228,8 +228,9 @@ def bake(
     then interpolate the final hair (every LOD level) and write it all.
 
     Writes OUTPUT with the guides, the scalp (with its per-triangle density), the bake data
-    (HairtoolBakeAPI) and the hair (/Groom/hair/lod*), and OUTPUT_density.exr and
-    OUTPUT_combination.exr beside it where the scalp has UVs.
+    (HairtoolBakeAPI) and the hair (/Groom/hair/lod*; a level of more than
+    output.chunk_children strands as chunk prims whose data are payload layers in OUTPUT_hair/),
+    and OUTPUT_density.exr and OUTPUT_combination.exr beside it where the scalp has UVs.
 
     Several grooms (or a quoted glob): OUTPUT is a folder, one task per groom (on Dask with
     --scheduler), a summary of each at the end; a failed groom does not stop the others, and
