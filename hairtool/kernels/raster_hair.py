@@ -668,23 +668,16 @@ def _fragment(
     near, far, n2, rot_scale = limits
     if alpha <= 0.0:
         return
-    if not kbuffer and not opacity_per_vertex:
-        # alpha to coverage with one opacity per strand: the final alpha is known before the depth,
-        # so the threshold (which rejects 1 - alpha of thin hair's fragments) goes first; the same
-        # tests as below, in an order that skips the depth's division for most fragments
+    # alpha to coverage with one opacity per strand: the final alpha is known before the depth, so
+    # the threshold (which rejects 1 - alpha of thin hair's fragments) goes first and skips the
+    # depth's division for most fragments; otherwise it needs u, so it comes after the depth tests
+    early = not kbuffer and not opacity_per_vertex
+    if early:
         alpha *= op_a
         if alpha < MIN_ALPHA or not _coverage_passes(
             ix, iy, alpha, sx0, sy0, pix_x0, pix_y0, width, n, n2, rot_scale, hash_strand, lut_div, lut_mod
         ):
             return
-        s = (iy - sy0) * stride + (ix - sx0)
-        z = depth_at(tt, z0, z1, iz0, iz1, persp)
-        if z >= mesh_z[s] or z < near or z > far or z >= frag_z[s]:
-            return
-        frag_z[s] = z
-        frag_seg[s] = k
-        frag_u[s] = param_at(tt, z, iz1, ta, tb, persp)
-        return
     s = (iy - sy0) * stride + (ix - sx0)
     z = depth_at(tt, z0, z1, iz0, iz1, persp)
     if z >= mesh_z[s] or z < near or z > far:
@@ -692,14 +685,15 @@ def _fragment(
     if not kbuffer and z >= frag_z[s]:
         return
     u = param_at(tt, z, iz1, ta, tb, persp)
-    if opacity_per_vertex:
-        alpha *= op_a + u * (op_b - op_a)
-    else:
-        alpha *= op_a
-    if alpha < MIN_ALPHA:
-        return
+    if not early:
+        if opacity_per_vertex:
+            alpha *= op_a + u * (op_b - op_a)
+        else:
+            alpha *= op_a
+        if alpha < MIN_ALPHA:
+            return
     if not kbuffer:
-        if _coverage_passes(
+        if early or _coverage_passes(
             ix, iy, alpha, sx0, sy0, pix_x0, pix_y0, width, n, n2, rot_scale, hash_strand, lut_div, lut_mod
         ):
             frag_z[s] = z
