@@ -531,11 +531,10 @@ def _inherit_points(raw: dict) -> None:
     points = raw.get("output", {}).get("points_per_child")
     if points is None:
         return
-    if "lod" not in raw:
-        raw["lod"] = [dict(level) for level in recipe_schema()["properties"]["lod"]["default"]]
-        for level in raw["lod"]:
-            level["points"] = points
-        return
+    if "lod" not in raw:  # the default levels, less the points they spell out
+        raw["lod"] = [
+            {k: v for k, v in level.items() if k != "points"} for level in _subschema(("lod",))["default"]
+        ]
     for level in raw["lod"]:
         level.setdefault("points", points)
 
