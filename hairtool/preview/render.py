@@ -359,6 +359,15 @@ def light_camera(light: Light, lo: np.ndarray, hi: np.ndarray) -> Camera:
     )
 
 
+def texel_size(view: View) -> tuple[float, float]:
+    """World size of one texel (pixel) of ``view`` at view depth d: ``t0 + t1 d`` (t0 orthographic,
+    t1 perspective; the other is 0)."""
+    cam = view.camera
+    if cam.projection == "orthographic":
+        return cam.horizontal_aperture * APERTURE_UNIT / view.width, 0.0
+    return 0.0, cam.horizontal_aperture / cam.focal_length / view.width
+
+
 #: The widened PCF radius of a rect light is at most this fraction of the shadow map's side.
 RECT_MAX_PCF_FRACTION = 1.0 / 32.0
 
@@ -379,7 +388,8 @@ def pcf_radius(light: Light, view: View, settings: PreviewSettings, lo: np.ndarr
         lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
         centre = 0.5 * (lo + hi) if (np.isfinite(lo).all() and np.isfinite(hi).all()) else np.zeros(3)
         depth = max(float(-(view.depth_row[:3] @ centre + view.depth_row[3])), cam.near)
-        texel = depth * cam.horizontal_aperture / cam.focal_length / view.width
+        t0, t1 = texel_size(view)
+        texel = t0 + t1 * depth
         extra = light.half_diagonal / max(texel, 1e-300)
         radius += min(extra, RECT_MAX_PCF_FRACTION * view.width)
     return radius
@@ -394,20 +404,14 @@ def shadow_params(
     ``shadow_radius`` (a rect light, :func:`pcf_radius`) the depth bias grows by as many texels, so
     the wider disk does not shadow a receiver sloping up to 45 degrees in the light's view by itself.
     """
-    cam = view.camera
     params = np.zeros(_shadow.PARAM_FIELDS)
     base = settings.shadow_radius if settings.shadow_taps > 1 else 0.0
     radius = base if radius is None else float(radius)
     bias = settings.shadow_bias + max(radius - base, 0.0)
-    if cam.projection == "orthographic":
-        texel = cam.horizontal_aperture * APERTURE_UNIT / view.width
-        params[_shadow.P_BIAS0] = bias * texel
-        params[_shadow.P_TEXEL0] = texel
-    else:
-        params[_shadow.P_PERSP] = 1.0
-        texel_per_depth = cam.horizontal_aperture / cam.focal_length / view.width
-        params[_shadow.P_BIAS1] = bias * texel_per_depth
-        params[_shadow.P_TEXEL1] = texel_per_depth
+    t0, t1 = texel_size(view)
+    params[_shadow.P_PERSP] = 0.0 if view.camera.projection == "orthographic" else 1.0
+    params[_shadow.P_TEXEL0], params[_shadow.P_TEXEL1] = t0, t1
+    params[_shadow.P_BIAS0], params[_shadow.P_BIAS1] = bias * t0, bias * t1
     params[_shadow.P_RADIUS] = radius
     params[_shadow.P_SIGMA] = sigma_a
     return params
