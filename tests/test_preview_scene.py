@@ -19,7 +19,7 @@ from hairtool.errors import InputError
 from hairtool.kernels import shade as shade_kernels
 from hairtool.preview import render as R
 from hairtool.preview.plan import plan_render
-from hairtool.preview.scene import Camera, Light, Mesh, PreviewSettings, look_at
+from hairtool.preview.scene import Light, Mesh, PreviewSettings
 from tests.conftest import REPO, SAMPLE
 from tests.test_preview import QUIET, make_hair, quad, scene_of, unit
 
@@ -401,20 +401,6 @@ def test_aov_passes_run_only_when_asked():
     assert not unlit.plan.has("shadow_map") and np.all(unlit.aovs["shadow"] == 1.0)
     with pytest.raises(Exception, match="aovs"):
         replace(EXACT, aovs=("normals",)).validated()
-
-
-def test_unprojected_pixels_land_on_the_surface():
-    camera = Camera(world_from_camera=look_at((1, 2, 9), (0, 0, 0), (0, 1, 0)), near=0.5, far=100.0)
-    cam = R.make_view(camera, 32, 24).camera
-    depth = np.full((24, 32), 7.5, np.float32)
-    pts = R.unproject_pixels(cam, 32, 24, depth)
-    view = R.make_view(cam, 32, 24)
-    hair = make_hair([pts.reshape(-1, 3)])
-    screen = R.project_hair(hair, view)
-    cols, rows = np.meshgrid(np.arange(32) + 0.5, np.arange(24) + 0.5)
-    np.testing.assert_allclose(screen[:, 2], 7.5, rtol=1e-5)
-    np.testing.assert_allclose(screen[:, 0], cols.reshape(-1), atol=1e-3)
-    np.testing.assert_allclose(screen[:, 1], rows.reshape(-1), atol=1e-3)
 
 
 # ------------------------------------------------------------------------------------------

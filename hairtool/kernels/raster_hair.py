@@ -937,7 +937,7 @@ def raster_tiles_kernel(
                     # owned by the projection parameter, as in the wide path, so joints tile whatever
                     # the major axis of each segment
                     # the candidate samples lie up to a sample off the axis (tent), so up to
-                    # stretch <= sqrt(2) columns beyond the ends along it: THIN_REACH covers that
+                    # stretch <= sqrt(2) columns beyond the ends along it: thin_reach covers that
                     first_u, last_u = major_range(x_major, x0, y0, x1, y1, nx, ny, thin_reach, lo_u, hi_u)
                     slope = dv / du
                     for iu in range(first_u, last_u + 1):

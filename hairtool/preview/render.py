@@ -897,30 +897,6 @@ def render(
     )
 
 
-def unproject_pixels(camera: Camera, width: int, height: int, depth: np.ndarray) -> np.ndarray:
-    """(H, W, 3) float64 world points at each pixel's centre and view depth ``depth`` (H, W).
-
-    ``camera`` is the conformed camera the image was rendered with; non-finite depths give
-    non-finite points.
-    """
-    cols = (np.arange(width) + 0.5) / width * 2.0 - 1.0
-    rows = 1.0 - (np.arange(height) + 0.5) / height * 2.0
-    x, y = np.meshgrid(cols, rows)
-    ndc = np.stack([x, y, np.zeros_like(x), np.ones_like(x)], axis=-1)
-    q = ndc @ np.linalg.inv(camera.clip_from_camera()).T
-    q = q[..., :3] / q[..., 3:4]
-    d = np.asarray(depth, dtype=np.float64)
-    with np.errstate(invalid="ignore"):
-        if camera.projection == "perspective":
-            p = q * (d / -q[..., 2])[..., None]
-        else:
-            p = q.copy()
-            p[..., 2] = -d
-    m = np.asarray(camera.world_from_camera, dtype=np.float64)
-    with np.errstate(invalid="ignore", over="ignore"):
-        return p @ m[:3, :3].T + m[:3, 3]
-
-
 def interpolated_curves(baked) -> Curves:
     """The final hair of a bake without final hair, interpolated in memory (one LOD level).
 
