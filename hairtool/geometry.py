@@ -69,6 +69,10 @@ _SERIAL_BELOW = 32768
 
 _LINEAR_AS = ("bspline", "linear")
 
+#: Tessellate smooth curves by the vectorized kernel path (False: every curve sample by sample, the
+#: general path; the tests compare the two).
+_FAST_PATH = True
+
 
 @dataclass(frozen=True, eq=False)
 class Tessellation:
@@ -404,6 +408,7 @@ def tessellate(
         out_binormals = np.empty((total if frames else 0, 3), dtype=dt)
     if num_curves:
         with _threads_for(total):
+            scratch = _tess.make_scratch(dt)
             _tess.tessellate_kernel(
                 points,
                 offsets,
@@ -420,6 +425,8 @@ def tessellate(
                 normals_in,
                 _consts(dt),
                 bool(frames),
+                _FAST_PATH,
+                scratch,
                 out_points,
                 out_tangents,
                 out_normals,

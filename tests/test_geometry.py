@@ -14,10 +14,12 @@ import math
 
 import numpy as np
 import pytest
+from numba import njit
 from scipy.interpolate import BSpline
 
 from hairtool import geometry as geo
 from hairtool.curves import Basis, Curves
+from hairtool.kernels import tessellate as _tess
 
 # ------------------------------------------------------------------------------------------
 # twins
@@ -628,3 +630,91 @@ def test_decimate_rejects_bad_tolerances():
         geo.decimate(np.zeros((2, 3)), [2], max_distance=-1, max_angle_deg=1)
     with pytest.raises(ValueError, match="max_angle_deg"):
         geo.decimate(np.zeros((2, 3)), [2], max_distance=1, max_angle_deg=200)
+
+
+# ------------------------------------------------------------------------------------------
+# the tessellation kernel's two paths
+
+
+@njit
+def _fast_path_taken(points, offsets, basis, out_offsets, weights, dweights, k, pin_ends, consts, scratch):
+    """Which curves the vectorized path of the tessellation kernel accepts (it writes nothing else)."""
+    num = len(offsets) - 1
+    zero = np.zeros((num, 3), points.dtype)
+    out = np.zeros((out_offsets[-1], 3), points.dtype)
+    taken = np.zeros(num, np.bool_)
+    for c in range(num):
+        p0 = offsets[c]
+        n = offsets[c + 1] - p0
+        eb, lead, spans, vstep = _tess.curve_layout(n, basis[c], pin_ends, True)
+        if spans > 0:
+            taken[c] = _tess._fast_curve(
+                c, points, p0, n, out_offsets[c], out_offsets[c + 1], eb, lead, spans, vstep, weights,
+                dweights, k, zero, zero, consts, True, scratch[0], out, out, out, out,
+            )  # fmt: skip
+    return taken
+
+
+def _smooth_curves(rng: np.random.Generator, num: int) -> list[np.ndarray]:
+    """Gently bending strands of 4 to 20 control points (every step passes double reflection)."""
+    out = []
+    for _ in range(num):
+        n = int(rng.integers(4, 21))
+        steps = np.cumsum(rng.normal(scale=0.15, size=(n, 3)), axis=0) + [0, 1, 0]
+        out.append(
+            np.cumsum(steps / np.linalg.norm(steps, axis=1, keepdims=True), axis=0) + rng.normal(size=3)
+        )
+    return out
+
+
+def test_fast_path_takes_smooth_curves_and_leaves_the_hard_ones():
+    rng = np.random.default_rng(7)
+    smooth = _smooth_curves(rng, 20)
+    hard = _hard_curves(rng)
+    k = 4
+    for basis, expect_smooth in ((Basis.BSPLINE, True), (Basis.CATMULL_ROM, True), (Basis.LINEAR, True),
+                                 (Basis.BEZIER, False)):  # fmt: skip
+        curves = _curves(smooth + hard, basis)
+        points, _, offsets, b = geo._check_curves(curves, np.dtype(np.float32))
+        out_offsets = geo.offsets_from_counts(geo.sample_counts(curves, k))
+        w, d = geo.basis_tables(k, np.float32)
+        taken = _fast_path_taken(
+            points, offsets, b, out_offsets, w, d, k, True, geo._consts(np.dtype(np.float32)),
+            _tess.make_scratch(np.float32),
+        )  # fmt: skip
+        assert taken[: len(smooth)].all() == expect_smooth, basis
+        if basis == Basis.BSPLINE:
+            # no point, one point and the zero-length curve have no spans; interior duplicates make
+            # derivatives vanish inside the curve: these take the general path
+            names = ["none", "one", "two", "three", "zero length", "duplicates"]
+            assert not taken[len(smooth) : len(smooth) + len(names)][[0, 1, 4, 5]].any()
+            assert taken[len(smooth) + 2 : len(smooth) + 4].all()  # two and three points are smooth
+
+
+#: Largest normal/binormal difference between the two paths (measured: 5.4e-7 and 1.3e-15).
+FRAME_TOL = {"float32": 2e-6, "float64": 1e-13}
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("basis", list(Basis))
+@pytest.mark.parametrize("k", [1, 3, 4])
+def test_fast_path_matches_general_path(monkeypatch, dtype, basis, k):
+    """The vectorized path gives the general path's samples and frames to rounding, on smooth curves
+    (which it takes) and hard ones (where it hands over or handles steps by carry_normal)."""
+    rng = np.random.default_rng(int(basis) * 10 + k)
+    curves = _curves(_smooth_curves(rng, 30) + _hard_curves(rng), basis)
+    ref = np.array([0.0, 0.0, 1.0])
+    fast = geo.tessellate(curves, k, dtype=dtype, root_reference=ref)
+    monkeypatch.setattr(geo, "_FAST_PATH", False)
+    general = geo.tessellate(curves, k, dtype=dtype, root_reference=ref)
+    eps = float(np.finfo(dtype).eps)
+    scale = max(1.0, float(np.abs(curves.points).max()))
+    np.testing.assert_allclose(fast.points, general.points, rtol=0, atol=64 * eps * scale)
+    np.testing.assert_allclose(fast.tangents, general.tangents, rtol=0, atol=64 * eps)
+    # frames: the same double reflections, as matrices (rounding differs)
+    np.testing.assert_allclose(
+        fast.normals, general.normals, rtol=0, atol=1e-4 if dtype == np.float32 else 1e-10
+    )
+    np.testing.assert_allclose(
+        fast.binormals, general.binormals, rtol=0, atol=1e-4 if dtype == np.float32 else 1e-10
+    )

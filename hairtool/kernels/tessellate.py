@@ -16,9 +16,24 @@ first control point, so a groom far from the origin keeps its precision in float
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import get_thread_id, njit, prange
 
-from hairtool.kernels.frames import DERIV_TOL, FASTMATH, ONE, POS_TOL, TINY2, fix_tangents, transport_curve
+from hairtool.kernels.frames import (
+    COS_MAX_TURN,
+    DERIV_TOL,
+    FASTMATH,
+    ONE,
+    POS_TOL,
+    RENORM_EVERY,
+    SEED_TOL,
+    TINY2,
+    UNIT_TOL2,
+    _unit_normal,
+    carry_normal,
+    fix_tangents,
+    seed_normal,
+    transport_curve,
+)
 
 #: Basis codes as in :class:`hairtool.curves.Basis` (kernels cannot import the enum).
 LINEAR = 0
@@ -27,7 +42,7 @@ BEZIER = 2
 CATMULL_ROM = 3
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def curve_layout(n, basis, pin_ends, linear_as_bspline):
     """How a curve of n control points is evaluated: (basis used, lead, spans, vstep).
 
@@ -56,7 +71,7 @@ def curve_layout(n, basis, pin_ends, linear_as_bspline):
     return LINEAR, 0, n - 1, 1
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def num_samples(n, basis, pin_ends, linear_as_bspline, k):
     """Samples of a curve: 0 for no point, 1 for one, else spans * k + 1."""
     if n <= 0:
@@ -67,14 +82,398 @@ def num_samples(n, basis, pin_ends, linear_as_bspline, k):
     return spans * k + 1
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, _nrt=False)
 def sample_counts_kernel(counts, basis, pin_ends, linear_as_bspline, k, out_counts):
     """Samples per curve (C,) for the layout rules of :func:`curve_layout`."""
     for c in prange(len(counts)):
         out_counts[c] = num_samples(counts[c], basis[c], pin_ends, linear_as_bspline, k)
 
 
-@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@njit(cache=True, _nrt=False, inline="always")
+def _exact_tip(points, p0, last, o_last, eb, lead, spans, out_points):
+    """Bases that interpolate their last control point end on it bit for bit ((P - O) + O may round)."""
+    if spans > 0 and (lead > 0 or eb == LINEAR or (eb == BEZIER and spans * 3 == last)):
+        out_points[o_last, 0] = points[p0 + last, 0]
+        out_points[o_last, 1] = points[p0 + last, 1]
+        out_points[o_last, 2] = points[p0 + last, 2]
+
+
+#: Layout of the fast path's per-thread scratch (:func:`make_scratch`): rows of ROW entries each,
+#: control points Q (3 rows), points P (3), tangents T (3), the step matrices M (9) and a flag F
+#: (nonzero where a step needs the general carry).  ROW is a compile-time constant, so LLVM sees
+#: every access of a loop as one pointer plus constant offsets and needs few runtime alias checks
+#: to vectorize it; 1040 = 16 * 65 puts the rows on different cache sets.
+_Q = 0
+_P = 3
+_T = 6
+_M = 9
+_F = 18
+SCRATCH_ROWS = 19
+ROW = 1040
+
+
+def make_scratch(dtype) -> np.ndarray:
+    """Per-thread scratch of :func:`_fast_curve`: (threads, SCRATCH_ROWS * ROW + pad) in the compute
+    dtype, padded so that no 64-byte line is shared between threads."""
+    import numba
+
+    size = SCRATCH_ROWS * ROW + 64 // np.dtype(dtype).itemsize
+    return np.empty((numba.get_num_threads(), size), dtype)
+
+
+@njit(cache=True, _nrt=False, fastmath=FASTMATH, error_model="numpy", inline="always")
+def _eval_span(q, o, i, s, w0, w1, w2, w3, g0, g1, g2, one, deriv_tol2):
+    """Point and unit tangent from Q columns i:i+4 of ``q`` into column s of ``o``; returns 1 if
+    the derivative vanished (the tangent is then zero), else 0 (int32: an integer sum vectorizes,
+    a float one would need reassociation)."""
+    ax = q[_Q * ROW + i]
+    bx = q[_Q * ROW + i + 1]
+    cx = q[_Q * ROW + i + 2]
+    dx = q[_Q * ROW + i + 3]
+    ay = q[(_Q + 1) * ROW + i]
+    by = q[(_Q + 1) * ROW + i + 1]
+    cy = q[(_Q + 1) * ROW + i + 2]
+    dy = q[(_Q + 1) * ROW + i + 3]
+    az = q[(_Q + 2) * ROW + i]
+    bz = q[(_Q + 2) * ROW + i + 1]
+    cz = q[(_Q + 2) * ROW + i + 2]
+    dz = q[(_Q + 2) * ROW + i + 3]
+    o[_P * ROW + s] = w0 * ax + w1 * bx + w2 * cx + w3 * dx
+    o[(_P + 1) * ROW + s] = w0 * ay + w1 * by + w2 * cy + w3 * dy
+    o[(_P + 2) * ROW + s] = w0 * az + w1 * bz + w2 * cz + w3 * dz
+    ex = g0 * (bx - ax) + g1 * (cx - bx) + g2 * (dx - cx)
+    ey = g0 * (by - ay) + g1 * (cy - by) + g2 * (dy - cy)
+    ez = g0 * (bz - az) + g1 * (cz - bz) + g2 * (dz - cz)
+    t2 = ex * ex + ey * ey + ez * ez
+    ok = t2 > deriv_tol2
+    inv = one / np.sqrt(t2)
+    zero = one - one
+    o[_T * ROW + s] = ex * inv if ok else zero
+    o[(_T + 1) * ROW + s] = ey * inv if ok else zero
+    o[(_T + 2) * ROW + s] = ez * inv if ok else zero
+    return np.int32(0) if ok else np.int32(1)
+
+
+@njit(cache=True, _nrt=False, fastmath=FASTMATH, error_model="numpy", inline="always")
+def _eval_row(sc, col0, q0, count, weights, dweights, eb, j, one, deriv_tol2):
+    """Points and unit tangents at t = j / k of ``count`` spans, span s reading Q from column
+    q0 + s and writing column col0 + s.  Returns how many derivatives vanished.  (Rows are sliced
+    so that every index is a loop counter plus a constant: LLVM vectorizes a loop only where it can
+    bound its indices.)"""
+    w0 = weights[eb, j, 0]
+    w1 = weights[eb, j, 1]
+    w2 = weights[eb, j, 2]
+    w3 = weights[eb, j, 3]
+    g0 = dweights[eb, j, 0]
+    g1 = dweights[eb, j, 1]
+    g2 = dweights[eb, j, 2]
+    q = sc[q0:]
+    o = sc[col0:]
+    vanish = np.int32(0)
+    for s in range(count):
+        vanish += _eval_span(q, o, s, s, w0, w1, w2, w3, g0, g1, g2, one, deriv_tol2)
+    return vanish
+
+
+@njit(cache=True, _nrt=False, fastmath=FASTMATH, error_model="numpy", inline="always")
+def _chord_tangent(sc, dst, frm, to, pos_tol2):
+    """Tangent of column dst from the chord P[to] - P[frm], as fix_tangents; False if it is too short."""
+    dx = sc[_P * ROW + to] - sc[_P * ROW + frm]
+    dy = sc[(_P + 1) * ROW + to] - sc[(_P + 1) * ROW + frm]
+    dz = sc[(_P + 2) * ROW + to] - sc[(_P + 2) * ROW + frm]
+    d2 = dx * dx + dy * dy + dz * dz
+    if d2 <= pos_tol2:
+        return False
+    inv = np.sqrt(d2) ** -1
+    sc[_T * ROW + dst] = dx * inv
+    sc[(_T + 1) * ROW + dst] = dy * inv
+    sc[(_T + 2) * ROW + dst] = dz * inv
+    return True
+
+
+@njit(cache=True, _nrt=False, fastmath=FASTMATH, error_model="numpy", inline="always")
+def _dr_step(a, b, s, pos_tol2, one, half, cos_max_turn):
+    """Flag (1 where the guards refuse) and carry matrix M (row-major) of the double reflection from
+    column s of ``a`` to column s of ``b``: :func:`hairtool.kernels.frames.carry_normal` written as
+    N' = M N with M = I - a v^T - w z^T."""
+    two = one + one
+    four = two + two
+    quarter = half * half
+    zero = one - one
+    tx = a[_T * ROW + s]
+    ty = a[(_T + 1) * ROW + s]
+    tz = a[(_T + 2) * ROW + s]
+    ux = b[_T * ROW + s]
+    uy = b[(_T + 1) * ROW + s]
+    uz = b[(_T + 2) * ROW + s]
+    vx = b[_P * ROW + s] - a[_P * ROW + s]
+    vy = b[(_P + 1) * ROW + s] - a[(_P + 1) * ROW + s]
+    vz = b[(_P + 2) * ROW + s] - a[(_P + 2) * ROW + s]
+    c1 = vx * vx + vy * vy + vz * vz
+    ct = tx * ux + ty * uy + tz * uz
+    vt = vx * tx + vy * ty + vz * tz
+    vu = vx * ux + vy * uy + vz * uz
+    dd = two * c1 * (one - ct) + four * vt * vu
+    vw = vt + vu
+    lim = half * (one + ct)
+    ok = (c1 > pos_tol2) & (ct >= cos_max_turn) & (vw * vw >= quarter * c1) & (vw * vw >= dd * lim * lim)
+    r = one / (c1 * dd)
+    k1 = two * dd * r
+    k2 = two * c1 * c1 * r
+    g = four * vu * c1 * r
+    f = k1 * vt
+    ax = k1 * vx
+    ay = k1 * vy
+    az = k1 * vz
+    wx = ux - tx + f * vx
+    wy = uy - ty + f * vy
+    wz = uz - tz + f * vz
+    zx = k2 * (ux - tx) - g * vx
+    zy = k2 * (uy - ty) - g * vy
+    zz = k2 * (uz - tz) - g * vz
+    return (
+        zero if ok else one,
+        one - ax * vx - wx * zx,
+        -ax * vy - wx * zy,
+        -ax * vz - wx * zz,
+        -ay * vx - wy * zx,
+        one - ay * vy - wy * zy,
+        -ay * vz - wy * zz,
+        -az * vx - wz * zx,
+        -az * vy - wz * zy,
+        one - az * vz - wz * zz,
+    )
+
+
+@njit(cache=True, _nrt=False, fastmath=FASTMATH, error_model="numpy", inline="always")
+def _step_matrices(sc, shift, count, pos_tol2, one, half, cos_max_turn):
+    """The carry maps of the steps from column m to m + shift (m < count), stored at m + shift, with
+    F = 1 where the double reflection's guards refuse (the serial pass then carries that step by
+    carry_normal, i.e. by the minimal rotation).  Vectorized over steps, in two loops of five
+    stored rows each: with more, LLVM gives up on its alias checks and vectorizes neither."""
+    b = sc[shift:]
+    for m in range(count):
+        f, m00, m01, m02, m10, m11, m12, m20, m21, m22 = _dr_step(sc, b, m, pos_tol2, one, half, cos_max_turn)
+        b[_F * ROW + m] = f
+        b[_M * ROW + m] = m00
+        b[(_M + 1) * ROW + m] = m01
+        b[(_M + 2) * ROW + m] = m02
+        b[(_M + 3) * ROW + m] = m10
+    for m in range(count):
+        f, m00, m01, m02, m10, m11, m12, m20, m21, m22 = _dr_step(sc, b, m, pos_tol2, one, half, cos_max_turn)
+        b[(_M + 4) * ROW + m] = m11
+        b[(_M + 5) * ROW + m] = m12
+        b[(_M + 6) * ROW + m] = m20
+        b[(_M + 7) * ROW + m] = m21
+        b[(_M + 8) * ROW + m] = m22
+
+
+@njit(cache=True, _nrt=False, fastmath=FASTMATH, error_model="numpy", inline="always")
+def _emit(op, ot, on, ob, i, sq, col, ox, oy, oz, tx, ty, tz, nx, ny, nz, want_frames):
+    """Write sample i (point from scratch column col moved back to world space, tangent T, and
+    with frames normal N and binormal T x N)."""
+    op[i, 0] = sq[_P, col] + ox
+    op[i, 1] = sq[_P + 1, col] + oy
+    op[i, 2] = sq[_P + 2, col] + oz
+    ot[i, 0] = tx
+    ot[i, 1] = ty
+    ot[i, 2] = tz
+    if want_frames:
+        on[i, 0] = nx
+        on[i, 1] = ny
+        on[i, 2] = nz
+        ob[i, 0] = ty * nz - tz * ny
+        ob[i, 1] = tz * nx - tx * nz
+        ob[i, 2] = tx * ny - ty * nx
+
+
+@njit(cache=True, _nrt=False, fastmath=FASTMATH, error_model="numpy", forceinline=True)
+def _fast_curve(
+    c,
+    points,
+    p0,
+    n,
+    o0,
+    o1,
+    eb,
+    lead,
+    spans,
+    vstep,
+    weights,
+    dweights,
+    k,
+    reference,
+    root_normals,
+    consts,
+    want_frames,
+    sc,
+    out_points,
+    out_tangents,
+    out_normals,
+    out_binormals,
+):
+    """Curve c by the vectorized path, or False (nothing written) where it needs the general one.
+
+    The general path (:func:`_tessellate_curve`) goes sample by sample.  This one computes the same
+    quantities with loops that LLVM vectorizes, in this thread's scratch ``sc``.  Its columns form
+    k + 1 blocks of ns = spans + 1: column j ns + s holds t = j / k of span s (block k repeats block
+    0 one span on, i.e. t = 1 of span s; the tip, t = 1 of the last span, is block 0's last column).
+    So the points and derivatives at one t are one loop over spans, and the double reflections of
+    all steps are one loop over columns (from m to m + ns).  Only the carrying of the normal is
+    serial (one 3x3 product per sample, or :func:`carry_normal` at a step its guards refuse), and it
+    writes the outputs.  Columns s = spans of blocks 1..k are padding (finite, never output).
+
+    It applies to every basis but Bezier when the curve's only vanishing derivatives are at its root
+    and tip (as every pinned B-spline's), each with a distinct neighbour sample, and its samples fit
+    a scratch row; otherwise it returns False before writing anything.  (Bezier would need a second
+    copy of the span loop with stride 3, which LLVM merges back into one loop it cannot vectorize.)
+    Positions and tangents are the general path's to rounding (the tangent's 1/sqrt may be
+    LLVM's vector estimate), frames too (the carry is the same double reflection, as a matrix).
+    """
+    one = consts[ONE]
+    zero = one - one
+    half = one / (one + one)
+    ns = spans + 1
+    last = n - 1
+    nq = spans + 4  # Q columns read, the padding span's included
+    if vstep != 1 or nq > ROW or (k + 1) * ns > ROW:
+        return False  # Bezier (spans 3 points apart), or longer than a scratch row
+    ox = points[p0, 0]
+    oy = points[p0, 1]
+    oz = points[p0, 2]
+    # extent of the control points, as the general path
+    ext = zero
+    for i in range(1, n):
+        for a in range(3):
+            ext = max(ext, abs(out_points.dtype.type(points[p0 + i, a] - points[p0, a])))
+    pos_tol = consts[POS_TOL] * ext
+    deriv_tol = consts[DERIV_TOL] * ext
+    deriv_tol2 = max(deriv_tol * deriv_tol, consts[TINY2])
+    pos_tol2 = max(pos_tol * pos_tol, consts[TINY2])
+    # the expanded control points Q (repeated ends by clamping), relative to the root
+    for q in range(nq):
+        i = p0 + min(max(q - lead, 0), last)
+        sc[_Q * ROW + q] = out_points.dtype.type(points[i, 0] - ox)
+        sc[(_Q + 1) * ROW + q] = out_points.dtype.type(points[i, 1] - oy)
+        sc[(_Q + 2) * ROW + q] = out_points.dtype.type(points[i, 2] - oz)
+    # points and unit tangents, one block (t = j / k) at a time, padding column included
+    vanish = 0
+    for j in range(k):
+        vanish += _eval_row(sc, j * ns, 0, ns, weights, dweights, eb, j, one, deriv_tol2)
+        if sc[_T * ROW + j * ns + spans] == 0:
+            vanish -= 1  # the padding column does not count
+    # the tip: t = 1 of the last span, in block 0's last column
+    vanish += _eval_row(sc, spans, spans - 1, 1, weights, dweights, eb, k, one, deriv_tol2)
+    if lead == 2:
+        sc[_P * ROW + spans] = points[p0 + last, 0] - ox
+        sc[(_P + 1) * ROW + spans] = points[p0 + last, 1] - oy
+        sc[(_P + 2) * ROW + spans] = points[p0 + last, 2] - oz
+    # a vanishing derivative at the root or tip takes the chord to its neighbour sample (as
+    # fix_tangents); anywhere else, or without a distinct neighbour, the general path takes over
+    root_vanishes = sc[_T * ROW] == 0 and sc[(_T + 1) * ROW] == 0 and sc[(_T + 2) * ROW] == 0
+    tip_vanishes = (
+        sc[_T * ROW + spans] == 0 and sc[(_T + 1) * ROW + spans] == 0 and sc[(_T + 2) * ROW + spans] == 0
+    )
+    if vanish > root_vanishes + tip_vanishes:
+        return False
+    second = ns if k > 1 else 1  # sample 1's column
+    before_tip = (k - 1) * ns + spans - 1  # column of the sample before the tip
+    if root_vanishes and not _chord_tangent(sc, 0, 0, second, pos_tol2):
+        return False
+    if tip_vanishes and not _chord_tangent(sc, spans, before_tip, spans, pos_tol2):
+        return False
+    # block k: block 0 one span on (t = 1 of span s is t = 0 of span s + 1)
+    blk = sc[k * ns :]
+    nxt = sc[1:]
+    for s in range(ns):
+        for r in range(_P, _T + 3):
+            blk[r * ROW + s] = nxt[r * ROW + s]
+    cos_max_turn = consts[COS_MAX_TURN]
+    if want_frames:
+        _step_matrices(sc, ns, k * ns, pos_tol2, one, half, cos_max_turn)
+    # serial pass in sample order (sample i = s k + j at column j ns + s), writing every output
+    seed_tol = consts[SEED_TOL]
+    unit_tol2 = consts[UNIT_TOL2]
+    op = out_points[o0:o1]
+    ot = out_tangents[o0:o1]
+    on = out_normals[o0:o1]
+    ob = out_binormals[o0:o1]
+    tx = sc[_T * ROW]
+    ty = sc[(_T + 1) * ROW]
+    tz = sc[(_T + 2) * ROW]
+    nx = zero
+    ny = zero
+    nz = zero
+    if want_frames:
+        nx, ny, nz = seed_normal(
+            tx,
+            ty,
+            tz,
+            reference[c, 0],
+            reference[c, 1],
+            reference[c, 2],
+            root_normals[c, 0],
+            root_normals[c, 1],
+            root_normals[c, 2],
+            one,
+            seed_tol,
+        )
+    # indices as unsigned integers: numba then adds no negative-index wraparound to each access
+    sq = sc[: SCRATCH_ROWS * ROW].reshape((SCRATCH_ROWS, ROW))
+    u_ns = np.uint64(ns)
+    u_k = np.uint64(k)
+    num = spans * k + 1
+    _emit(op, ot, on, ob, np.uint64(0), sq, np.uint64(0), ox, oy, oz, tx, ty, tz, nx, ny, nz, want_frames)
+    for s in range(spans):
+        us = np.uint64(s)
+        for j in range(1, k + 1):
+            uj = np.uint64(j)
+            col = uj * u_ns + us  # sample s k + j (block k: the next span's t = 0)
+            ux = sq[_T, col]
+            uy = sq[_T + 1, col]
+            uz = sq[_T + 2, col]
+            if want_frames:
+                if sq[_F, col] == 0:
+                    mx = sq[_M, col] * nx + sq[_M + 1, col] * ny + sq[_M + 2, col] * nz
+                    my = sq[_M + 3, col] * nx + sq[_M + 4, col] * ny + sq[_M + 5, col] * nz
+                    mz = sq[_M + 6, col] * nx + sq[_M + 7, col] * ny + sq[_M + 8, col] * nz
+                    nx = mx
+                    ny = my
+                    nz = mz
+                else:
+                    # a step the double reflection does not handle: as the general path
+                    frm = col - u_ns
+                    nx, ny, nz = carry_normal(
+                        tx,
+                        ty,
+                        tz,
+                        ux,
+                        uy,
+                        uz,
+                        sq[_P, col] - sq[_P, frm],
+                        sq[_P + 1, col] - sq[_P + 1, frm],
+                        sq[_P + 2, col] - sq[_P + 2, frm],
+                        nx,
+                        ny,
+                        nz,
+                        pos_tol2,
+                        one,
+                        half,
+                        unit_tol2,
+                        cos_max_turn,
+                        seed_tol,
+                    )
+                i = s * k + j
+                if i % RENORM_EVERY == 0 or i == num - 1:
+                    nx, ny, nz = _unit_normal(ux, uy, uz, nx, ny, nz, one, seed_tol)
+            _emit(op, ot, on, ob, us * u_k + uj, sq, col, ox, oy, oz, ux, uy, uz, nx, ny, nz, want_frames)
+            tx = ux
+            ty = uy
+            tz = uz
+    return True
+
+
+@njit(cache=True, _nrt=False, fastmath=FASTMATH, error_model="numpy", forceinline=True)
 def _tessellate_curve(
     c,
     points,
@@ -91,12 +490,15 @@ def _tessellate_curve(
     root_normals,
     consts,
     want_frames,
+    fast,
+    scratch,
     out_points,
     out_tangents,
     out_normals,
     out_binormals,
 ):
-    """Tessellate curve c (arguments as :func:`tessellate_kernel`)."""
+    """Tessellate curve c (arguments as :func:`tessellate_kernel`): by :func:`_fast_curve` where it
+    applies, else sample by sample."""
     one = consts[ONE]
     p0 = offsets[c]
     n = offsets[c + 1] - p0
@@ -111,6 +513,33 @@ def _tessellate_curve(
     fy = fallback[c, 1]
     fz = fallback[c, 2]
     eb, lead, spans, vstep = curve_layout(n, basis[c], pin_ends, linear_as_bspline)
+    if fast and spans > 0:
+        if _fast_curve(
+            c,
+            points,
+            p0,
+            n,
+            o0,
+            o1,
+            eb,
+            lead,
+            spans,
+            vstep,
+            weights,
+            dweights,
+            k,
+            reference,
+            root_normals,
+            consts,
+            want_frames,
+            scratch[get_thread_id()],
+            out_points,
+            out_tangents,
+            out_normals,
+            out_binormals,
+        ):
+            _exact_tip(points, p0, n - 1, o1 - 1, eb, lead, spans, out_points)
+            return
     # extent of the control points (relative tolerances scale with it)
     ext = one - one
     for i in range(1, n):
@@ -233,14 +662,10 @@ def _tessellate_curve(
             out_points[i, 0] = out_points[i, 0] + ox
             out_points[i, 1] = out_points[i, 1] + oy
             out_points[i, 2] = out_points[i, 2] + oz
-    # bases that interpolate their last control point end on it bit for bit ((P - O) + O may round)
-    if spans > 0 and (lead > 0 or eb == LINEAR or (eb == BEZIER and spans * 3 == last)):
-        out_points[o1 - 1, 0] = points[p0 + last, 0]
-        out_points[o1 - 1, 1] = points[p0 + last, 1]
-        out_points[o1 - 1, 2] = points[p0 + last, 2]
+    _exact_tip(points, p0, last, o1 - 1, eb, lead, spans, out_points)
 
 
-@njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
+@njit(cache=True, parallel=True, _nrt=False, fastmath=FASTMATH, error_model="numpy")
 def tessellate_kernel(
     points,
     offsets,
@@ -257,6 +682,8 @@ def tessellate_kernel(
     root_normals,
     consts,
     want_frames,
+    fast,
+    scratch,
     out_points,
     out_tangents,
     out_normals,
@@ -268,6 +695,8 @@ def tessellate_kernel(
     from :func:`sample_counts_kernel`; block_starts (B+1,) curve index of each parallel block;
     weights (4, k+1, 4) and dweights (4, k+1, 3) in the compute dtype; fallback, reference and
     root_normals (C,3) (zero rows of reference/root_normals: absent); consts (NUM_CONSTS,);
+    ``fast``: use :func:`_fast_curve` where it applies (False: every curve sample by sample, as the
+    tests compare); scratch from :func:`make_scratch` (threads, SCRATCH_ROWS, L) in the compute dtype;
     out_* (S_total,3) in the compute dtype (normals/binormals may be (0,3) without frames).
     """
     for blk in prange(len(block_starts) - 1):
@@ -288,6 +717,8 @@ def tessellate_kernel(
                 root_normals,
                 consts,
                 want_frames,
+                fast,
+                scratch,
                 out_points,
                 out_tangents,
                 out_normals,
