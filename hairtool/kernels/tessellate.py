@@ -123,9 +123,8 @@ def make_scratch(dtype) -> np.ndarray:
 
 @njit(cache=True, _nrt=False, fastmath=FASTMATH, error_model="numpy", inline="always")
 def _eval_span(q, o, i, s, w0, w1, w2, w3, g0, g1, g2, one, deriv_tol2):
-    """Point and unit tangent from Q columns i:i+4 of ``q`` into column s of ``o``; returns 1 if
-    the derivative vanished (the tangent is then zero), else 0 (int32: an integer sum vectorizes,
-    a float one would need reassociation)."""
+    """Point and unit tangent from Q columns i:i+4 of ``q`` into column s of ``o``; returns whether
+    the derivative vanished (the tangent is then zero)."""
     ax = q[_Q * ROW + i]
     bx = q[_Q * ROW + i + 1]
     cx = q[_Q * ROW + i + 2]
@@ -151,15 +150,16 @@ def _eval_span(q, o, i, s, w0, w1, w2, w3, g0, g1, g2, one, deriv_tol2):
     o[_T * ROW + s] = ex * inv if ok else zero
     o[(_T + 1) * ROW + s] = ey * inv if ok else zero
     o[(_T + 2) * ROW + s] = ez * inv if ok else zero
-    return np.int32(0) if ok else np.int32(1)
+    return not ok
 
 
 @njit(cache=True, _nrt=False, fastmath=FASTMATH, error_model="numpy", inline="always")
-def _eval_row(sc, col0, q0, count, weights, dweights, eb, j, one, deriv_tol2):
+def _eval_row(sc, col0, q0, count, lo, hi, weights, dweights, eb, j, one, deriv_tol2):
     """Points and unit tangents at t = j / k of ``count`` spans, span s reading Q from column
-    q0 + s and writing column col0 + s.  Returns how many derivatives vanished.  (Rows are sliced
-    so that every index is a loop counter plus a constant: LLVM vectorizes a loop only where it can
-    bound its indices.)"""
+    q0 + s and writing column col0 + s.  Returns whether a derivative vanished at some s in lo:hi.
+    (Rows are sliced so that every index is a loop counter plus a constant: LLVM vectorizes a loop
+    only where it can bound its indices.  The flag is an "or", not a count: an integer count is
+    int64 in numba, which halves the vector width.)"""
     w0 = weights[eb, j, 0]
     w1 = weights[eb, j, 1]
     w2 = weights[eb, j, 2]
@@ -169,9 +169,10 @@ def _eval_row(sc, col0, q0, count, weights, dweights, eb, j, one, deriv_tol2):
     g2 = dweights[eb, j, 2]
     q = sc[q0:]
     o = sc[col0:]
-    vanish = np.int32(0)
+    vanish = False
     for s in range(count):
-        vanish += _eval_span(q, o, s, s, w0, w1, w2, w3, g0, g1, g2, one, deriv_tol2)
+        v = _eval_span(q, o, s, s, w0, w1, w2, w3, g0, g1, g2, one, deriv_tol2)
+        vanish |= v & (s >= lo) & (s < hi)
     return vanish
 
 
@@ -357,25 +358,24 @@ def _fast_curve(
         sc[(_Q + 1) * ROW + q] = out_points.dtype.type(points[i, 1] - oy)
         sc[(_Q + 2) * ROW + q] = out_points.dtype.type(points[i, 2] - oz)
     # points and unit tangents, one block (t = j / k) at a time, padding column included
-    vanish = 0
+    vanish = False  # at an interior sample (the root's and tip's are handled below)
     for j in range(k):
-        vanish += _eval_row(sc, j * ns, 0, ns, weights, dweights, eb, j, one, deriv_tol2)
-        if sc[_T * ROW + j * ns + spans] == 0:
-            vanish -= 1  # the padding column does not count
+        lo = 1 if j == 0 else 0
+        vanish |= _eval_row(sc, j * ns, 0, ns, lo, spans, weights, dweights, eb, j, one, deriv_tol2)
+    if vanish:
+        return False
     # the tip: t = 1 of the last span, in block 0's last column
-    vanish += _eval_row(sc, spans, spans - 1, 1, weights, dweights, eb, k, one, deriv_tol2)
+    _eval_row(sc, spans, spans - 1, 1, 0, 0, weights, dweights, eb, k, one, deriv_tol2)
     if lead == 2:
         sc[_P * ROW + spans] = points[p0 + last, 0] - ox
         sc[(_P + 1) * ROW + spans] = points[p0 + last, 1] - oy
         sc[(_P + 2) * ROW + spans] = points[p0 + last, 2] - oz
     # a vanishing derivative at the root or tip takes the chord to its neighbour sample (as
-    # fix_tangents); anywhere else, or without a distinct neighbour, the general path takes over
+    # fix_tangents); without a distinct neighbour the general path takes over
     root_vanishes = sc[_T * ROW] == 0 and sc[(_T + 1) * ROW] == 0 and sc[(_T + 2) * ROW] == 0
     tip_vanishes = (
         sc[_T * ROW + spans] == 0 and sc[(_T + 1) * ROW + spans] == 0 and sc[(_T + 2) * ROW + spans] == 0
     )
-    if vanish > root_vanishes + tip_vanishes:
-        return False
     second = ns if k > 1 else 1  # sample 1's column
     before_tip = (k - 1) * ns + spans - 1  # column of the sample before the tip
     if root_vanishes and not _chord_tangent(sc, 0, 0, second, pos_tol2):
