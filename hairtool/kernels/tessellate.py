@@ -111,6 +111,24 @@ _F = 18
 SCRATCH_ROWS = 19
 ROW = 1040
 
+#: Row offsets as unsigned integers, for the serial pass (no wraparound code on its indices).
+U_F = np.uint64(_F * ROW)
+U_M = np.uint64(_M * ROW)
+U_M_1 = np.uint64((_M + 1) * ROW)
+U_M_2 = np.uint64((_M + 2) * ROW)
+U_M_3 = np.uint64((_M + 3) * ROW)
+U_M_4 = np.uint64((_M + 4) * ROW)
+U_M_5 = np.uint64((_M + 5) * ROW)
+U_M_6 = np.uint64((_M + 6) * ROW)
+U_M_7 = np.uint64((_M + 7) * ROW)
+U_M_8 = np.uint64((_M + 8) * ROW)
+U_P = np.uint64(_P * ROW)
+U_P_1 = np.uint64((_P + 1) * ROW)
+U_P_2 = np.uint64((_P + 2) * ROW)
+U_T = np.uint64(_T * ROW)
+U_T_1 = np.uint64((_T + 1) * ROW)
+U_T_2 = np.uint64((_T + 2) * ROW)
+
 
 def make_scratch(dtype) -> np.ndarray:
     """Per-thread scratch of :func:`_fast_curve`: (threads, SCRATCH_ROWS * ROW + pad) in the compute
@@ -270,12 +288,12 @@ def _step_matrices(sc, shift, count, pos_tol2, one, half, cos_max_turn):
 
 
 @njit(cache=True, _nrt=False, fastmath=FASTMATH, error_model="numpy", inline="always")
-def _emit(op, ot, on, ob, i, sq, col, ox, oy, oz, tx, ty, tz, nx, ny, nz, want_frames):
+def _emit(op, ot, on, ob, i, sc, col, ox, oy, oz, tx, ty, tz, nx, ny, nz, want_frames):
     """Write sample i (point from scratch column col moved back to world space, tangent T, and
     with frames normal N and binormal T x N)."""
-    op[i, 0] = sq[_P, col] + ox
-    op[i, 1] = sq[_P + 1, col] + oy
-    op[i, 2] = sq[_P + 2, col] + oz
+    op[i, 0] = sc[U_P + col] + ox
+    op[i, 1] = sc[U_P_1 + col] + oy
+    op[i, 2] = sc[U_P_2 + col] + oz
     ot[i, 0] = tx
     ot[i, 1] = ty
     ot[i, 2] = tz
@@ -385,8 +403,8 @@ def _fast_curve(
     # block k: block 0 one span on (t = 1 of span s is t = 0 of span s + 1)
     blk = sc[k * ns :]
     nxt = sc[1:]
-    for s in range(ns):
-        for r in range(_P, _T + 3):
+    for r in range(_P, _T + 3):
+        for s in range(ns):
             blk[r * ROW + s] = nxt[r * ROW + s]
     cos_max_turn = consts[COS_MAX_TURN]
     if want_frames:
@@ -418,25 +436,25 @@ def _fast_curve(
             one,
             seed_tol,
         )
-    # indices as unsigned integers: numba then adds no negative-index wraparound to each access
-    sq = sc[: SCRATCH_ROWS * ROW].reshape((SCRATCH_ROWS, ROW))
+    # indices as unsigned integers (U_* are the rows' offsets): numba then adds no negative-index
+    # wraparound to each access
     u_ns = np.uint64(ns)
     u_k = np.uint64(k)
     num = spans * k + 1
-    _emit(op, ot, on, ob, np.uint64(0), sq, np.uint64(0), ox, oy, oz, tx, ty, tz, nx, ny, nz, want_frames)
+    _emit(op, ot, on, ob, np.uint64(0), sc, np.uint64(0), ox, oy, oz, tx, ty, tz, nx, ny, nz, want_frames)
     for s in range(spans):
         us = np.uint64(s)
         for j in range(1, k + 1):
             uj = np.uint64(j)
             col = uj * u_ns + us  # sample s k + j (block k: the next span's t = 0)
-            ux = sq[_T, col]
-            uy = sq[_T + 1, col]
-            uz = sq[_T + 2, col]
+            ux = sc[U_T + col]
+            uy = sc[U_T_1 + col]
+            uz = sc[U_T_2 + col]
             if want_frames:
-                if sq[_F, col] == 0:
-                    mx = sq[_M, col] * nx + sq[_M + 1, col] * ny + sq[_M + 2, col] * nz
-                    my = sq[_M + 3, col] * nx + sq[_M + 4, col] * ny + sq[_M + 5, col] * nz
-                    mz = sq[_M + 6, col] * nx + sq[_M + 7, col] * ny + sq[_M + 8, col] * nz
+                if sc[U_F + col] == 0:
+                    mx = sc[U_M + col] * nx + sc[U_M_1 + col] * ny + sc[U_M_2 + col] * nz
+                    my = sc[U_M_3 + col] * nx + sc[U_M_4 + col] * ny + sc[U_M_5 + col] * nz
+                    mz = sc[U_M_6 + col] * nx + sc[U_M_7 + col] * ny + sc[U_M_8 + col] * nz
                     nx = mx
                     ny = my
                     nz = mz
@@ -450,9 +468,9 @@ def _fast_curve(
                         ux,
                         uy,
                         uz,
-                        sq[_P, col] - sq[_P, frm],
-                        sq[_P + 1, col] - sq[_P + 1, frm],
-                        sq[_P + 2, col] - sq[_P + 2, frm],
+                        sc[U_P + col] - sc[U_P + frm],
+                        sc[U_P_1 + col] - sc[U_P_1 + frm],
+                        sc[U_P_2 + col] - sc[U_P_2 + frm],
                         nx,
                         ny,
                         nz,
@@ -466,7 +484,7 @@ def _fast_curve(
                 i = s * k + j
                 if i % RENORM_EVERY == 0 or i == num - 1:
                     nx, ny, nz = _unit_normal(ux, uy, uz, nx, ny, nz, one, seed_tol)
-            _emit(op, ot, on, ob, us * u_k + uj, sq, col, ox, oy, oz, ux, uy, uz, nx, ny, nz, want_frames)
+            _emit(op, ot, on, ob, us * u_k + uj, sc, col, ox, oy, oz, ux, uy, uz, nx, ny, nz, want_frames)
             tx = ux
             ty = uy
             tz = uz
