@@ -179,6 +179,27 @@ def test_float32_agrees_with_float64(data, pin_ends):
 
 
 @SETTINGS
+@given(hard_curves(), st.booleans(), st.sampled_from([1, 3, 4]), st.sampled_from([np.float32, np.float64]))
+def test_fast_path_agrees_with_general_path(data, pin_ends, k, dtype):
+    """The tessellation kernel's vectorized path (smooth curves; steps its double reflection refuses
+    carried by carry_normal) against the per-sample general path, on the hard families."""
+    cv, _ = data
+    fast = geo.tessellate(cv, k, pin_ends=pin_ends, dtype=dtype)
+    try:
+        geo._FAST_PATH = False
+        general = geo.tessellate(cv, k, pin_ends=pin_ends, dtype=dtype)
+    finally:
+        geo._FAST_PATH = True
+    eps = float(np.finfo(dtype).eps)
+    mag = float(np.abs(cv.points).max(initial=0)) + 1.0
+    np.testing.assert_allclose(fast.points, general.points, atol=64 * eps * mag, rtol=0)
+    np.testing.assert_allclose(fast.tangents, general.tangents, atol=64 * eps, rtol=0)
+    tol = 2e-6 if dtype == np.float32 else 1e-13
+    np.testing.assert_allclose(fast.normals, general.normals, atol=tol, rtol=0)
+    np.testing.assert_allclose(fast.binormals, general.binormals, atol=tol, rtol=0)
+
+
+@SETTINGS
 @given(hard_curves(), st.integers(1, 40))
 def test_resample_is_finite_and_keeps_ends(data, num):
     cv, curves = data
