@@ -667,11 +667,11 @@ def _smooth_curves(rng: np.random.Generator, num: int) -> list[np.ndarray]:
     return out
 
 
-def test_fast_path_takes_smooth_curves_and_leaves_the_hard_ones():
+@pytest.mark.parametrize("k", [1, 4, 16])
+def test_fast_path_takes_smooth_curves_and_leaves_the_hard_ones(k):
     rng = np.random.default_rng(7)
     smooth = _smooth_curves(rng, 20)
     hard = _hard_curves(rng)
-    k = 4
     for basis, expect_smooth in ((Basis.BSPLINE, True), (Basis.CATMULL_ROM, True), (Basis.LINEAR, True),
                                  (Basis.BEZIER, False)):  # fmt: skip
         curves = _curves(smooth + hard, basis)
@@ -691,13 +691,13 @@ def test_fast_path_takes_smooth_curves_and_leaves_the_hard_ones():
             assert taken[len(smooth) + 2 : len(smooth) + 4].all()  # two and three points are smooth
 
 
-#: Largest normal/binormal difference between the two paths (measured: 5.4e-7 and 1.3e-15).
+#: Largest normal/binormal difference between the two paths (measured: 8.9e-7 and 1.2e-15).
 FRAME_TOL = {"float32": 2e-6, "float64": 1e-13}
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
 @pytest.mark.parametrize("basis", list(Basis))
-@pytest.mark.parametrize("k", [1, 3, 4])
+@pytest.mark.parametrize("k", [1, 3, 4, 16])
 def test_fast_path_matches_general_path(monkeypatch, dtype, basis, k):
     """The vectorized path gives the general path's samples and frames to rounding, on smooth curves
     (which it takes) and hard ones (where it hands over or handles steps by carry_normal)."""

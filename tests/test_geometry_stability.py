@@ -178,8 +178,11 @@ def test_float32_agrees_with_float64(data, pin_ends):
         assert (err <= 1e-4).all(), (c, float(err.max(initial=0)))
 
 
+DTYPES = st.sampled_from([np.float32, np.float64])
+
+
 @SETTINGS
-@given(hard_curves(), st.booleans(), st.sampled_from([1, 3, 4]), st.sampled_from([np.float32, np.float64]))
+@given(hard_curves(), st.booleans(), st.sampled_from([1, 3, 4, 16]), DTYPES)
 def test_fast_path_agrees_with_general_path(data, pin_ends, k, dtype):
     """The tessellation kernel's vectorized path (smooth curves; steps its double reflection refuses
     carried by carry_normal) against the per-sample general path, on the hard families."""

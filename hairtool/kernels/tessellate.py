@@ -99,7 +99,8 @@ def _exact_tip(points, p0, last, o_last, eb, lead, spans, out_points):
 
 
 #: Layout of the fast path's per-thread scratch (:func:`make_scratch`): rows of ROW entries each,
-#: control points Q (3 rows), points P (3), tangents T (3), the step matrices M (9) and a flag F
+#: control points Q (3 rows), points P (3), tangents T (3), each step's D = M - I (9, M the matrix
+#: that carries the normal: see :func:`_dr_step`) and a flag F
 #: (nonzero where a step needs the general carry).  ROW is a compile-time constant, so LLVM sees
 #: every access of a loop as one pointer plus constant offsets and needs few runtime alias checks
 #: to vectorize it; 1040 = 16 * 65 puts the rows on different cache sets.
@@ -195,26 +196,37 @@ def _eval_row(sc, col0, q0, count, lo, hi, weights, dweights, eb, j, one, deriv_
 
 
 @njit(cache=True, _nrt=False, fastmath=FASTMATH, error_model="numpy", inline="always")
-def _chord_tangent(sc, dst, frm, to, pos_tol2):
-    """Tangent of column dst from the chord P[to] - P[frm], as fix_tangents; False if it is too short."""
-    dx = sc[_P * ROW + to] - sc[_P * ROW + frm]
-    dy = sc[(_P + 1) * ROW + to] - sc[(_P + 1) * ROW + frm]
-    dz = sc[(_P + 2) * ROW + to] - sc[(_P + 2) * ROW + frm]
-    d2 = dx * dx + dy * dy + dz * dz
-    if d2 <= pos_tol2:
-        return False
-    inv = np.sqrt(d2) ** -1
-    sc[_T * ROW + dst] = dx * inv
-    sc[(_T + 1) * ROW + dst] = dy * inv
-    sc[(_T + 2) * ROW + dst] = dz * inv
-    return True
+def _chord_tangent(sc, end, k, ns, num, pos_tol2):
+    """The root's (end 0) or tip's (end num - 1) tangent from the chord to the nearest sample at
+    least pos_tol away, forward from the root and backward from the tip, as fix_tangents does
+    (a pinned B-spline starts as t^3, so at large k the first samples are closer than that).
+    Returns False if there is none."""
+    dst = 0 if end == 0 else (end % k) * ns + end // k
+    step = 1 if end == 0 else -1
+    i = end + step
+    while 0 <= i < num:
+        col = (i % k) * ns + i // k
+        a = dst if end == 0 else col
+        b = col if end == 0 else dst
+        dx = sc[_P * ROW + b] - sc[_P * ROW + a]
+        dy = sc[(_P + 1) * ROW + b] - sc[(_P + 1) * ROW + a]
+        dz = sc[(_P + 2) * ROW + b] - sc[(_P + 2) * ROW + a]
+        d2 = dx * dx + dy * dy + dz * dz
+        if d2 > pos_tol2:
+            inv = np.sqrt(d2) ** -1
+            sc[_T * ROW + dst] = dx * inv
+            sc[(_T + 1) * ROW + dst] = dy * inv
+            sc[(_T + 2) * ROW + dst] = dz * inv
+            return True
+        i += step
+    return False
 
 
 @njit(cache=True, _nrt=False, fastmath=FASTMATH, error_model="numpy", inline="always")
 def _dr_step(a, b, s, pos_tol2, one, half, cos_max_turn):
-    """Flag (1 where the guards refuse) and carry matrix M (row-major) of the double reflection from
+    """Flag (1 where the guards refuse) and the matrix D (row-major) of the double reflection from
     column s of ``a`` to column s of ``b``: :func:`hairtool.kernels.frames.carry_normal` written as
-    N' = M N with M = I - a v^T - w z^T."""
+    N' = N + D N, D = -(a v^T + w z^T)."""
     two = one + one
     four = two + two
     quarter = half * half
@@ -236,31 +248,37 @@ def _dr_step(a, b, s, pos_tol2, one, half, cos_max_turn):
     vw = vt + vu
     lim = half * (one + ct)
     ok = (c1 > pos_tol2) & (ct >= cos_max_turn) & (vw * vw >= quarter * c1) & (vw * vw >= dd * lim * lim)
-    r = one / (c1 * dd)
-    k1 = two * dd * r
-    k2 = two * c1 * c1 * r
-    g = four * vu * c1 * r
-    f = k1 * vt
-    ax = k1 * vx
-    ay = k1 * vy
-    az = k1 * vz
-    wx = ux - tx + f * vx
-    wy = uy - ty + f * vy
-    wz = uz - tz + f * vz
-    zx = k2 * (ux - tx) - g * vx
-    zy = k2 * (uy - ty) - g * vy
-    zz = k2 * (uz - tz) - g * vz
+    # D = M - I = -(a v^T + w z^T) of carry_normal, expanded so that no two large terms cancel: with
+    # e = U - T and h = 1 - T.U = e.e / 2, D = -(4 h v v^T + 2 c1 e e^T - 4 vu e v^T + 4 vt v e^T) / dd.
+    # Every term is as small as the step's rotation, so a nearly straight step rounds to a nearly
+    # exact identity (M's diagonal, 1 - 2 v_i^2 / c1 + ..., would carry an eps-sized twist per step)
+    ex = ux - tx
+    ey = uy - ty
+    ez = uz - tz
+    h = half * (ex * ex + ey * ey + ez * ez)
+    inv = one / (two * c1 * h + four * vt * vu)
+    cv = four * h * inv
+    ce = two * c1 * inv
+    cu = four * vu * inv
+    ct4 = four * vt * inv
+    # -D_ij = cv v_i v_j + ce e_i e_j - cu e_i v_j + ct4 v_i e_j
+    px = cv * vx - cu * ex  # coefficient of v_j in row i, then of e_j: p_i v_j + q_i e_j
+    py = cv * vy - cu * ey
+    pz = cv * vz - cu * ez
+    qx = ce * ex + ct4 * vx
+    qy = ce * ey + ct4 * vy
+    qz = ce * ez + ct4 * vz
     return (
         zero if ok else one,
-        one - ax * vx - wx * zx,
-        -ax * vy - wx * zy,
-        -ax * vz - wx * zz,
-        -ay * vx - wy * zx,
-        one - ay * vy - wy * zy,
-        -ay * vz - wy * zz,
-        -az * vx - wz * zx,
-        -az * vy - wz * zy,
-        one - az * vz - wz * zz,
+        -(px * vx + qx * ex),
+        -(px * vy + qx * ey),
+        -(px * vz + qx * ez),
+        -(py * vx + qy * ex),
+        -(py * vy + qy * ey),
+        -(py * vz + qy * ez),
+        -(pz * vx + qz * ex),
+        -(pz * vy + qz * ey),
+        -(pz * vz + qz * ez),
     )
 
 
@@ -339,15 +357,16 @@ def _fast_curve(
     0 one span on, i.e. t = 1 of span s; the tip, t = 1 of the last span, is block 0's last column).
     So the points and derivatives at one t are one loop over spans, and the double reflections of
     all steps are one loop over columns (from m to m + ns).  Only the carrying of the normal is
-    serial (one 3x3 product per sample, or :func:`carry_normal` at a step its guards refuse), and it
-    writes the outputs.  Columns s = spans of blocks 1..k are padding (finite, never output).
+    serial (N + D N per sample, D = M - I the step's matrix minus the identity, or
+    :func:`carry_normal` at a step its guards refuse), and it writes the outputs.  Columns s = spans
+    of blocks 1..k are padding (finite, never output).
 
     It applies to every basis but Bezier when the curve's only vanishing derivatives are at its root
-    and tip (as every pinned B-spline's), each with a distinct neighbour sample, and its samples fit
-    a scratch row; otherwise it returns False before writing anything.  (Bezier would need a second
-    copy of the span loop with stride 3, which LLVM merges back into one loop it cannot vectorize.)
-    Positions and tangents are the general path's to rounding (the tangent's 1/sqrt may be
-    LLVM's vector estimate), frames too (the carry is the same double reflection, as a matrix).
+    and tip (as every pinned B-spline's), each with a distinct sample to take the chord to, and its
+    samples fit a scratch row ((k + 1) (spans + 1) <= ROW: 519 samples at k = 1, 829 at k = 4);
+    otherwise it returns False before writing anything.  (Bezier would need a second copy of the span
+    loop with stride 3, which LLVM merges back into one loop it cannot vectorize.)  Points and
+    tangents are the general path's arithmetic, and so are the frames up to the order of rounding.
     """
     one = consts[ONE]
     zero = one - one
@@ -388,17 +407,16 @@ def _fast_curve(
         sc[_P * ROW + spans] = points[p0 + last, 0] - ox
         sc[(_P + 1) * ROW + spans] = points[p0 + last, 1] - oy
         sc[(_P + 2) * ROW + spans] = points[p0 + last, 2] - oz
-    # a vanishing derivative at the root or tip takes the chord to its neighbour sample (as
-    # fix_tangents); without a distinct neighbour the general path takes over
+    # a vanishing derivative at the root or tip takes the chord to the nearest distinct sample (as
+    # fix_tangents); without one the general path takes over
     root_vanishes = sc[_T * ROW] == 0 and sc[(_T + 1) * ROW] == 0 and sc[(_T + 2) * ROW] == 0
     tip_vanishes = (
         sc[_T * ROW + spans] == 0 and sc[(_T + 1) * ROW + spans] == 0 and sc[(_T + 2) * ROW + spans] == 0
     )
-    second = ns if k > 1 else 1  # sample 1's column
-    before_tip = (k - 1) * ns + spans - 1  # column of the sample before the tip
-    if root_vanishes and not _chord_tangent(sc, 0, 0, second, pos_tol2):
+    num = spans * k + 1
+    if root_vanishes and not _chord_tangent(sc, 0, k, ns, num, pos_tol2):
         return False
-    if tip_vanishes and not _chord_tangent(sc, spans, before_tip, spans, pos_tol2):
+    if tip_vanishes and not _chord_tangent(sc, num - 1, k, ns, num, pos_tol2):
         return False
     # block k: block 0 one span on (t = 1 of span s is t = 0 of span s + 1)
     blk = sc[k * ns :]
@@ -440,7 +458,6 @@ def _fast_curve(
     # wraparound to each access
     u_ns = np.uint64(ns)
     u_k = np.uint64(k)
-    num = spans * k + 1
     _emit(op, ot, on, ob, np.uint64(0), sc, np.uint64(0), ox, oy, oz, tx, ty, tz, nx, ny, nz, want_frames)
     for s in range(spans):
         us = np.uint64(s)
@@ -452,9 +469,10 @@ def _fast_curve(
             uz = sc[U_T_2 + col]
             if want_frames:
                 if sc[U_F + col] == 0:
-                    mx = sc[U_M + col] * nx + sc[U_M_1 + col] * ny + sc[U_M_2 + col] * nz
-                    my = sc[U_M_3 + col] * nx + sc[U_M_4 + col] * ny + sc[U_M_5 + col] * nz
-                    mz = sc[U_M_6 + col] * nx + sc[U_M_7 + col] * ny + sc[U_M_8 + col] * nz
+                    # N + D N, accumulated onto N (three multiply-adds deep)
+                    mx = sc[U_M + col] * nx + (sc[U_M_1 + col] * ny + (sc[U_M_2 + col] * nz + nx))
+                    my = sc[U_M_3 + col] * nx + (sc[U_M_4 + col] * ny + (sc[U_M_5 + col] * nz + ny))
+                    mz = sc[U_M_6 + col] * nx + (sc[U_M_7 + col] * ny + (sc[U_M_8 + col] * nz + nz))
                     nx = mx
                     ny = my
                     nz = mz
