@@ -17,6 +17,7 @@ import pytest
 
 from hairtool.errors import InputError
 from hairtool.kernels import shade as shade_kernels
+from hairtool.kernels.scratch import thread_rows
 from hairtool.preview import render as R
 from hairtool.preview.plan import plan_render
 from hairtool.preview.scene import Light, Mesh, PreviewSettings
@@ -195,7 +196,7 @@ def test_hair_shading_of_rect_and_dome_lights_matches_the_twin():
         True,
         pack,
         R.pack_material(settings),
-        np.ones((R._max_threads(), len(LIGHTS))),
+        np.ones((thread_rows(), len(LIGHTS))),
         out,
     )
     for i in range(len(points)):

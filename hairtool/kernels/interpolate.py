@@ -5,6 +5,8 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from hairtool.kernels.scratch import thread_rows
+
 
 def to_soa(a: np.ndarray) -> np.ndarray:
     """(C, S, 3) -> (C, 3, S) contiguous float64: the kernel's layout of guide and clump shapes
@@ -20,7 +22,7 @@ def make_scratch(num_samples: int) -> np.ndarray:
     """
     per_line = 8
     padded = -(-max(num_samples, 1) // per_line) * per_line
-    return np.zeros((nb.get_num_threads(), 6, padded), np.float64)
+    return np.zeros((thread_rows(), 6, padded), np.float64)
 
 
 @nb.njit(cache=True, parallel=True, fastmath=True, _nrt=False)

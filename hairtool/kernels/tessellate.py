@@ -34,6 +34,7 @@ from hairtool.kernels.frames import (
     seed_normal,
     transport_curve,
 )
+from hairtool.kernels.scratch import thread_rows
 
 #: Basis codes as in :class:`hairtool.curves.Basis` (kernels cannot import the enum).
 LINEAR = 0
@@ -134,10 +135,8 @@ U_T_2 = np.uint64((_T + 2) * ROW)
 def make_scratch(dtype) -> np.ndarray:
     """Per-thread scratch of :func:`_fast_curve`: (threads, SCRATCH_ROWS * ROW + pad) in the compute
     dtype, padded so that no 64-byte line is shared between threads."""
-    import numba
-
     size = SCRATCH_ROWS * ROW + 64 // np.dtype(dtype).itemsize
-    return np.empty((numba.get_num_threads(), size), dtype)
+    return np.empty((thread_rows(), size), dtype)
 
 
 @njit(cache=True, _nrt=False, fastmath=FASTMATH, error_model="numpy", inline="always")

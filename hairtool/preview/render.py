@@ -18,13 +18,13 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
-from numba import config as numba_config
 from numba import get_num_threads, parallel_chunksize
 
 from hairtool.curves import Basis, Curves
 from hairtool.kernels import raster_hair as _raster
 from hairtool.kernels import shade as _shade
 from hairtool.kernels import shadow as _shadow
+from hairtool.kernels.scratch import thread_rows
 from hairtool.preview.plan import Plan, plan_render
 from hairtool.preview.scene import (
     AOV_CHANNELS,
@@ -515,14 +515,9 @@ def bin_triangles(tri_screen: np.ndarray, view: View, tile_samples: int):
     return offsets, items
 
 
-def _max_threads() -> int:
-    """Rows of per-thread scratch: numba's thread ids run up to NUMBA_NUM_THREADS - 1."""
-    return max(int(numba_config.NUMBA_NUM_THREADS), get_num_threads())
-
-
 def tile_scratch(tile: int, n: int, k: int, kbuffer: bool, num_lights: int) -> tuple[np.ndarray, ...]:
     """Per-thread scratch of :func:`hairtool.kernels.raster_hair.raster_tiles_kernel`, in its order."""
-    t = _max_threads()
+    t = thread_rows()
     ns = (tile * n) ** 2
     nk = ns if kbuffer else 0
     kcap = k if kbuffer else 1
@@ -798,7 +793,7 @@ def render(
                         )
                         _shadow.vertex_visibility_kernel(hair.points, *shadow, slot, vis)
                 vertex_rgb = np.empty((hair.num_vertices, 3), dtype=np.float32)
-                scratch = np.ones((_max_threads(), max(len(lights), 1)))
+                scratch = np.ones((thread_rows(), max(len(lights), 1)))
                 _shade.vertex_colors_kernel(
                     hair.points,
                     hair.tangents,
@@ -944,7 +939,7 @@ def render_shadow_map(hair: HairPrims, mesh: Mesh, view: View, tile: int, runs=N
     mesh_offsets, mesh_items = bin_triangles(tri_screen, view, tile)
     out = np.full((view.height, view.width), np.inf, dtype=np.float32)
     ntiles = (-(-view.width // tile)) * (-(-view.height // tile))
-    scratch = [np.empty((_max_threads(), tile * tile), dt) for dt in (np.float32, np.int32, np.float32)]
+    scratch = [np.empty((thread_rows(), tile * tile), dt) for dt in (np.float32, np.int32, np.float32)]
     with parallel_chunksize(TILE_CHUNK):
         _raster.shadow_depth_tiles_kernel(
             tile,
