@@ -711,10 +711,7 @@ def test_fast_path_matches_general_path(monkeypatch, dtype, basis, k):
     scale = max(1.0, float(np.abs(curves.points).max()))
     np.testing.assert_allclose(fast.points, general.points, rtol=0, atol=64 * eps * scale)
     np.testing.assert_allclose(fast.tangents, general.tangents, rtol=0, atol=64 * eps)
-    # frames: the same double reflections, as matrices (rounding differs)
-    np.testing.assert_allclose(
-        fast.normals, general.normals, rtol=0, atol=1e-4 if dtype == np.float32 else 1e-10
-    )
-    np.testing.assert_allclose(
-        fast.binormals, general.binormals, rtol=0, atol=1e-4 if dtype == np.float32 else 1e-10
-    )
+    # frames: the same double reflections, carried as N + D N (rounding differs)
+    tol = FRAME_TOL[np.dtype(dtype).name]
+    np.testing.assert_allclose(fast.normals, general.normals, rtol=0, atol=tol)
+    np.testing.assert_allclose(fast.binormals, general.binormals, rtol=0, atol=tol)
