@@ -648,9 +648,10 @@ def _fast_path_taken(points, offsets, basis, out_offsets, weights, dweights, k, 
         n = offsets[c + 1] - p0
         eb, lead, spans, vstep = _tess.curve_layout(n, basis[c], pin_ends, True)
         if spans > 0:
+            _, pos_tol2, deriv_tol2 = _tess.curve_tolerances(points, p0, n, consts)
             taken[c] = _tess._fast_curve(
                 c, points, p0, n, out_offsets[c], out_offsets[c + 1], eb, lead, spans, vstep, weights,
-                dweights, k, zero, zero, consts, True, scratch[0], out, out, out, out,
+                dweights, k, zero, zero, consts, pos_tol2, deriv_tol2, True, scratch[0], out, out, out, out,
             )  # fmt: skip
     return taken
 

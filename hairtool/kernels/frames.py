@@ -113,6 +113,26 @@ def _unit_normal(ux, uy, uz, nx, ny, nz, one, seed_tol):
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
+def double_reflection_guard(tx, ty, tz, ux, uy, uz, vx, vy, vz, pos_tol2, one, half, cos_max_turn):
+    """(ok, c1, vt, vu, dd) of the step from unit T to unit U with chord v: whether double reflection
+    is safe there (the guards of the module doc), and the products its mirrors are built from
+    (c1 = v.v, vt = v.T, vu = v.U, dd = |U - H1 T|^2 c1).  Branch-free, so that the tessellation
+    kernel's vectorized step loop takes the same decision as :func:`carry_normal`."""
+    two = one + one
+    four = two + two
+    quarter = half * half
+    c1 = vx * vx + vy * vy + vz * vz
+    ct = tx * ux + ty * uy + tz * uz
+    vt = vx * tx + vy * ty + vz * tz
+    vu = vx * ux + vy * uy + vz * uz
+    dd = two * c1 * (one - ct) + four * vt * vu
+    vw = vt + vu
+    lim = half * (one + ct)
+    ok = (c1 > pos_tol2) & (ct >= cos_max_turn) & (vw * vw >= quarter * c1) & (vw * vw >= dd * lim * lim)
+    return ok, c1, vt, vu, dd
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
 def carry_normal(
     tx, ty, tz, ux, uy, uz, vx, vy, vz, nx, ny, nz, pos_tol2, one, half, unit_tol2, cos_max_turn, seed_tol
 ):
@@ -128,15 +148,10 @@ def carry_normal(
     """
     two = one + one
     four = two + two
-    quarter = half * half
-    c1 = vx * vx + vy * vy + vz * vz
-    ct = tx * ux + ty * uy + tz * uz
-    vt = vx * tx + vy * ty + vz * tz
-    vu = vx * ux + vy * uy + vz * uz
-    dd = two * c1 * (one - ct) + four * vt * vu
-    vw = vt + vu
-    lim = half * (one + ct)
-    if c1 > pos_tol2 and ct >= cos_max_turn and vw * vw >= quarter * c1 and vw * vw >= dd * lim * lim:
+    ok, c1, vt, vu, dd = double_reflection_guard(
+        tx, ty, tz, ux, uy, uz, vx, vy, vz, pos_tol2, one, half, cos_max_turn
+    )
+    if ok:
         # double reflection where the chord lies along T + U (then |U - H1 T|^2 >= 1/4: well
         # conditioned) and its twist about T is within the turning angle (see module doc)
         r = one / (c1 * dd)
@@ -281,7 +296,7 @@ def transport_curve(
         pts[stop - 1, 2] = z0 + oz
 
 
-@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
 def curve_extent(pts, start, stop):
     """Largest coordinate difference from the first sample (the scale relative tolerances use)."""
     ext = pts[start, 0] - pts[start, 0]

@@ -30,6 +30,8 @@ from hairtool.kernels.frames import (
     UNIT_TOL2,
     _unit_normal,
     carry_normal,
+    curve_extent,
+    double_reflection_guard,
     fix_tangents,
     seed_normal,
     transport_curve,
@@ -228,7 +230,6 @@ def _dr_step(a, b, s, pos_tol2, one, half, cos_max_turn):
     N' = N + D N, D = -(a v^T + w z^T)."""
     two = one + one
     four = two + two
-    quarter = half * half
     zero = one - one
     tx = a[_T * ROW + s]
     ty = a[(_T + 1) * ROW + s]
@@ -239,14 +240,9 @@ def _dr_step(a, b, s, pos_tol2, one, half, cos_max_turn):
     vx = b[_P * ROW + s] - a[_P * ROW + s]
     vy = b[(_P + 1) * ROW + s] - a[(_P + 1) * ROW + s]
     vz = b[(_P + 2) * ROW + s] - a[(_P + 2) * ROW + s]
-    c1 = vx * vx + vy * vy + vz * vz
-    ct = tx * ux + ty * uy + tz * uz
-    vt = vx * tx + vy * ty + vz * tz
-    vu = vx * ux + vy * uy + vz * uz
-    dd = two * c1 * (one - ct) + four * vt * vu
-    vw = vt + vu
-    lim = half * (one + ct)
-    ok = (c1 > pos_tol2) & (ct >= cos_max_turn) & (vw * vw >= quarter * c1) & (vw * vw >= dd * lim * lim)
+    ok, c1, vt, vu, _ = double_reflection_guard(
+        tx, ty, tz, ux, uy, uz, vx, vy, vz, pos_tol2, one, half, cos_max_turn
+    )
     # D = M - I = -(a v^T + w z^T) of carry_normal, expanded so that no two large terms cancel: with
     # e = U - T and h = 1 - T.U = e.e / 2, D = -(4 h v v^T + 2 c1 e e^T - 4 vu e v^T + 4 vt v e^T) / dd.
     # Every term is as small as the step's rotation, so a nearly straight step rounds to a nearly
@@ -341,6 +337,8 @@ def _fast_curve(
     reference,
     root_normals,
     consts,
+    pos_tol2,
+    deriv_tol2,
     want_frames,
     sc,
     out_points,
@@ -378,15 +376,6 @@ def _fast_curve(
     ox = points[p0, 0]
     oy = points[p0, 1]
     oz = points[p0, 2]
-    # extent of the control points, as the general path
-    ext = zero
-    for i in range(1, n):
-        for a in range(3):
-            ext = max(ext, abs(out_points.dtype.type(points[p0 + i, a] - points[p0, a])))
-    pos_tol = consts[POS_TOL] * ext
-    deriv_tol = consts[DERIV_TOL] * ext
-    deriv_tol2 = max(deriv_tol * deriv_tol, consts[TINY2])
-    pos_tol2 = max(pos_tol * pos_tol, consts[TINY2])
     # the expanded control points Q (repeated ends by clamping), relative to the root
     for q in range(nq):
         i = p0 + min(max(q - lead, 0), last)
@@ -508,6 +497,18 @@ def _fast_curve(
     return True
 
 
+@njit(cache=True, _nrt=False, fastmath=FASTMATH, error_model="numpy", inline="always")
+def curve_tolerances(points, p0, n, consts):
+    """(pos_tol, pos_tol^2, deriv_tol^2) of the curve of n control points from p0, in the compute
+    dtype of ``consts``: relative tolerances scale with the control points' extent (the largest
+    coordinate difference from the root, rounded to the compute dtype; floored at TINY2 when
+    squared)."""
+    ext = consts.dtype.type(curve_extent(points, p0, p0 + n))
+    pos_tol = consts[POS_TOL] * ext
+    deriv_tol = consts[DERIV_TOL] * ext
+    return pos_tol, max(pos_tol * pos_tol, consts[TINY2]), max(deriv_tol * deriv_tol, consts[TINY2])
+
+
 @njit(cache=True, _nrt=False, fastmath=FASTMATH, error_model="numpy", forceinline=True)
 def _tessellate_curve(
     c,
@@ -548,6 +549,7 @@ def _tessellate_curve(
     fy = fallback[c, 1]
     fz = fallback[c, 2]
     eb, lead, spans, vstep = curve_layout(n, basis[c], pin_ends, linear_as_bspline)
+    pos_tol, pos_tol2, deriv_tol2 = curve_tolerances(points, p0, n, consts)
     if fast and spans > 0:
         if _fast_curve(
             c,
@@ -566,6 +568,8 @@ def _tessellate_curve(
             reference,
             root_normals,
             consts,
+            pos_tol2,
+            deriv_tol2,
             want_frames,
             scratch[get_thread_id()],
             out_points,
@@ -575,16 +579,6 @@ def _tessellate_curve(
         ):
             _exact_tip(points, p0, n - 1, o1 - 1, eb, lead, spans, out_points)
             return
-    # extent of the control points (relative tolerances scale with it)
-    ext = one - one
-    for i in range(1, n):
-        for a in range(3):
-            d = abs(out_points.dtype.type(points[p0 + i, a] - points[p0, a]))
-            if d > ext:
-                ext = d
-    pos_tol = consts[POS_TOL] * ext
-    deriv_tol = consts[DERIV_TOL] * ext
-    deriv_tol2 = max(deriv_tol * deriv_tol, consts[TINY2])
     # a single point: one sample, the fallback tangent
     if n == 1:
         out_tangents[o0, 0] = fx
@@ -665,7 +659,6 @@ def _tessellate_curve(
         out_points[o1 - 1, 1] = points[p0 + last, 1] - oy
         out_points[o1 - 1, 2] = points[p0 + last, 2] - oz
     # pass B: vanishing derivatives take the chord to the nearest distinct sample
-    pos_tol2 = max(pos_tol * pos_tol, consts[TINY2])
     if deg_lo < deg_hi:
         fix_tangents(out_points, out_tangents, o0, o1, deg_lo, deg_hi, fx, fy, fz, pos_tol2)
     if tip_vanishes:
