@@ -63,6 +63,9 @@ DEGENERATE_SAMPLES = 1e-6
 #: Fragments with less alpha than this are dropped (below one 8-bit level after any blending).
 MIN_ALPHA = 1.0 / 1024.0
 
+#: Columns of a thin ribbon handled per vectorized batch (the rows of ``s_colf`` / ``s_coli``).
+COL_CHUNK = 64
+
 MODE_ALPHA_TO_COVERAGE = 0
 MODE_KBUFFER = 1
 
@@ -627,6 +630,23 @@ def _coverage_passes(
 
 
 @njit(**INLINE)
+def depth_key(t, z0, z1, iz0, iz1, persp):
+    """A key of the view depth at screen parameter t that grows toward the camera, without a
+    division: 1/depth (linear in screen space) in perspective, -depth in orthographic views."""
+    if persp:
+        return iz0 + t * (iz1 - iz0)
+    return -(z0 + t * (z1 - z0))
+
+
+@njit(**INLINE)
+def key_depth(key, persp):
+    """The view depth of a :func:`depth_key` (+inf for the key of +inf)."""
+    if persp:
+        return 1.0 / key if key > 0.0 else np.inf
+    return -key
+
+
+@njit(**INLINE)
 def _fragment(
     ix,
     iy,
@@ -641,7 +661,7 @@ def _fragment(
     persp,
     kbuffer,
     opacity_per_vertex,
-    mesh_z,
+    front,
     frag_z,
     frag_a,
     frag_seg,
@@ -658,19 +678,27 @@ def _fragment(
     """Depth-test one hair fragment (segment k at screen parameter tt, geometric alpha) at sample
     (ix, iy) of the tile and keep it: alpha to coverage (nearest passing fragment) or k-buffer.
 
+    ``front`` holds per sample the :func:`depth_key` a fragment must beat: the nearest mesh's, and
+    with alpha to coverage the kept fragment's once nearer. The depth test comes first, on the key
+    (no division): in a dense groom most fragments lie behind one already kept and stop there,
+    before their opacity, coverage hash and depth are computed.
+
     Packed (CPython passes more than 30 arguments as *args, which numba cannot inline):
     geo = (z0, z1, 1/z0, 1/z1, ta, tb, opacity a, opacity b) of the segment; cfg = (tile's first
-    sample x, y, row stride, k, tile's first pixel x, y, image width, n); limits = (near, far, n*n,
-    hash -> [0, n*n) scale).
+    sample x, y, row stride, k, tile's first pixel x, y, image width, n); limits = (depth keys of
+    near and far, n*n, hash -> [0, n*n) scale).
     """
     z0, z1, iz0, iz1, ta, tb, op_a, op_b = geo
     sx0, sy0, stride, kcap, pix_x0, pix_y0, width, n = cfg
-    near, far, n2, rot_scale = limits
+    key_near, key_far, n2, rot_scale = limits
     if alpha <= 0.0:
         return
+    s = (iy - sy0) * stride + (ix - sx0)
+    key = depth_key(tt, z0, z1, iz0, iz1, persp)
+    if key <= front[s] or key > key_near or key < key_far:
+        return
     # alpha to coverage with one opacity per strand: the final alpha is known before the depth, so
-    # the threshold (which rejects 1 - alpha of thin hair's fragments) goes first and skips the
-    # depth's division for most fragments; otherwise it needs u, so it comes after the depth tests
+    # the threshold (which rejects 1 - alpha of thin hair's fragments) goes before the depth's division
     early = not kbuffer and not opacity_per_vertex
     if early:
         alpha *= op_a
@@ -678,12 +706,7 @@ def _fragment(
             ix, iy, alpha, sx0, sy0, pix_x0, pix_y0, width, n, n2, rot_scale, hash_strand, lut_div, lut_mod
         ):
             return
-    s = (iy - sy0) * stride + (ix - sx0)
-    z = depth_at(tt, z0, z1, iz0, iz1, persp)
-    if z >= mesh_z[s] or z < near or z > far:
-        return
-    if not kbuffer and z >= frag_z[s]:
-        return
+    z = key_depth(key, persp)
     u = param_at(tt, z, iz1, ta, tb, persp)
     if not early:
         if opacity_per_vertex:
@@ -696,6 +719,7 @@ def _fragment(
         if early or _coverage_passes(
             ix, iy, alpha, sx0, sy0, pix_x0, pix_y0, width, n, n2, rot_scale, hash_strand, lut_div, lut_mod
         ):
+            front[s] = key
             frag_z[s] = z
             frag_seg[s] = k
             frag_u[s] = u
@@ -780,6 +804,7 @@ def raster_tiles_kernel(
     s_mesh_f,
     s_mesh_b1,
     s_mesh_b2,
+    s_front,
     s_frag_z,
     s_frag_a,
     s_frag_seg,
@@ -790,6 +815,8 @@ def raster_tiles_kernel(
     s_tail_trans,
     s_vis,
     s_lut,
+    s_colf,
+    s_coli,
     # output
     out_rgba,
     out_depth,
@@ -824,7 +851,9 @@ def raster_tiles_kernel(
     rot_scale = n2 / 9007199254740992.0  # 53-bit hash -> [0, n2)
     lut_div = s_lut[0]  # sample offset in a tile -> pixel offset, and sample index in its pixel
     lut_mod = s_lut[1]
-    limits = (near, far, float(n2), rot_scale)
+    key_near = 1.0 / near if persp else -near
+    key_far = 1.0 / far if persp else -far
+    limits = (key_near, key_far, float(n2), rot_scale)
     # the light of shadow slot 0 (the shadow AOV's), -1 if none or not asked for
     k0 = -1
     if out_shadow.shape[0] > 0:
@@ -844,6 +873,11 @@ def raster_tiles_kernel(
         stride = sx1 - sx0
         ns = stride * (sy1 - sy0)
         vis = s_vis[tid]
+        col_key = s_colf[tid, 0]
+        col_t = s_colf[tid, 1]
+        col_s = s_coli[tid, 0]
+        col_v = s_coli[tid, 1]
+        col_c = s_coli[tid, 2]
         pix_x0 = tx * tile
         pix_y0 = ty * tile
         cfg = (sx0, sy0, stride, kcap, pix_x0, pix_y0, width, n)
@@ -852,6 +886,7 @@ def raster_tiles_kernel(
         mesh_f = s_mesh_f[tid]
         mesh_b1 = s_mesh_b1[tid]
         mesh_b2 = s_mesh_b2[tid]
+        front = s_front[tid]
         frag_z = s_frag_z[tid]
         frag_a = s_frag_a[tid]
         frag_seg = s_frag_seg[tid]
@@ -894,6 +929,9 @@ def raster_tiles_kernel(
             )
         # where meshes cover the whole tile, hair behind their farthest depth is hidden everywhere
         occluder = farthest_depth(mesh_z, ns)
+        # what a hair fragment must beat, as a depth_key: the mesh (the key of +inf is 0 or -inf)
+        for s in range(ns):
+            front[s] = 1.0 / mesh_z[s] if persp else -mesh_z[s]
         # ---- hair fragments
         for it in range(hair_offsets[t], hair_offsets[t + 1]):
             run = hair_items[it]
@@ -940,6 +978,72 @@ def raster_tiles_kernel(
                     # stretch <= sqrt(2) columns beyond the ends along it: thin_reach covers that
                     first_u, last_u = major_range(x_major, x0, y0, x1, y1, nx, ny, thin_reach, lo_u, hi_u)
                     slope = dv / du
+                    if not kbuffer:
+                        # alpha to coverage: one sample per column, in chunks of COL_CHUNK columns. A
+                        # vectorized loop computes each column's sample, parameter and depth key, a
+                        # branch-free one keeps the columns that beat the front, and only those go on
+                        # to the coverage test (most fragments of a dense groom stop at the depth test)
+                        for base in range(first_u, last_u + 1, COL_CHUNK):
+                            m = min(COL_CHUNK, last_u + 1 - base)
+                            for c in range(m):
+                                iu = base + c
+                                iv = int(math.floor(vv0 + (iu + 0.5 - uu0) * slope))
+                                ix = iu if x_major else iv
+                                iy = iv if x_major else iu
+                                tt = ((ix + 0.5 - x0) * dx + (iy + 0.5 - y0) * dy) * inv_len2
+                                key = depth_key(tt, z0, z1, iz0, iz1, persp)
+                                inside = (
+                                    iv >= lo_v
+                                    and iv < hi_v
+                                    and tt >= 0.0
+                                    and (tt < 1.0 or (tt == 1.0 and last))
+                                    and key <= key_near
+                                    and key >= key_far
+                                )
+                                col_s[c] = (iy - sy0) * stride + (ix - sx0) if inside else -1
+                                col_v[c] = iv
+                                col_t[c] = tt
+                                col_key[c] = key
+                            nc = 0
+                            for c in range(m):
+                                col_c[nc] = c
+                                sc = col_s[c]
+                                nc += 1 if (sc >= 0 and col_key[c] > front[max(sc, 0)]) else 0
+                            for j in range(nc):
+                                c = col_c[j]
+                                iu = base + c
+                                iv = col_v[c]
+                                tt = col_t[c]
+                                ix, iy = (iu, iv) if x_major else (iv, iu)
+                                _fragment(
+                                    ix,
+                                    iy,
+                                    (w0 + tt * (w1 - w0)) * stretch,
+                                    tt,
+                                    k,
+                                    a,
+                                    geo,
+                                    cfg,
+                                    limits,
+                                    hash_strand,
+                                    persp,
+                                    False,
+                                    opacity_per_vertex,
+                                    front,
+                                    frag_z,
+                                    frag_a,
+                                    frag_seg,
+                                    frag_u,
+                                    frag_n,
+                                    tail_rgb,
+                                    tail_sum,
+                                    tail_trans,
+                                    vertex_rgb,
+                                    seg_start,
+                                    lut_div,
+                                    lut_mod,
+                                )
+                        continue
                     for iu in range(first_u, last_u + 1):
                         vc = vv0 + (iu + 0.5 - uu0) * slope
                         if kbuffer:
@@ -974,7 +1078,7 @@ def raster_tiles_kernel(
                                 persp,
                                 kbuffer,
                                 opacity_per_vertex,
-                                mesh_z,
+                                front,
                                 frag_z,
                                 frag_a,
                                 frag_seg,
@@ -1013,7 +1117,7 @@ def raster_tiles_kernel(
                             persp,
                             kbuffer,
                             opacity_per_vertex,
-                            mesh_z,
+                            front,
                             frag_z,
                             frag_a,
                             frag_seg,

@@ -527,6 +527,7 @@ def tile_scratch(tile: int, n: int, k: int, kbuffer: bool, num_lights: int) -> t
         np.empty((t, ns), i32),  # mesh triangle
         np.empty((t, ns), f32),  # barycentric 1
         np.empty((t, ns), f32),  # barycentric 2
+        np.empty((t, ns), f32),  # depth key to beat (mesh, or kept fragment)
         np.empty((t, ns * kcap), f32),  # fragment depth
         np.empty((t, nk * kcap), f32),  # fragment alpha
         np.empty((t, ns * kcap), i32),  # fragment segment
@@ -537,6 +538,8 @@ def tile_scratch(tile: int, n: int, k: int, kbuffer: bool, num_lights: int) -> t
         np.empty((t, nk), f32),  # tail transmittance
         np.ones((t, max(num_lights, 1))),  # visibility per light
         np.stack([np.arange(tile * n) // n, np.arange(tile * n) % n]).astype(np.int64),  # sample -> pixel
+        np.empty((t, 2, _raster.COL_CHUNK)),  # thin ribbon's columns: depth key, parameter
+        np.empty((t, 3, _raster.COL_CHUNK), np.int64),  # ... sample, minor index, kept columns
     )
 
 
