@@ -291,73 +291,62 @@ def run_bounds(r, runs, screen, points, widths, clip, depth_row, view, analytic)
     return ok, lo_x, lo_y, hi_x, hi_y
 
 
+@njit(**INLINE)
+def tile_box(lo_x, lo_y, hi_x, hi_y, view, tile_samples, ntx, nty, box, i):
+    """box[i] = (first tile x, first tile y, last tile x, last tile y) that the sample box touches,
+    or first tile x = -1 when it lies off screen."""
+    if hi_x < 0.0 or hi_y < 0.0 or lo_x >= view[V_WIDTH] or lo_y >= view[V_HEIGHT]:
+        box[i, 0] = -1
+        return
+    box[i, 0] = max(0, int(math.floor(lo_x / tile_samples)))
+    box[i, 1] = max(0, int(math.floor(lo_y / tile_samples)))
+    box[i, 2] = min(ntx - 1, int(math.floor(hi_x / tile_samples)))
+    box[i, 3] = min(nty - 1, int(math.floor(hi_y / tile_samples)))
+
+
 @njit(**KERNEL)
-def bin_runs_kernel(
-    chunk_bounds,
-    runs,
-    screen,
-    points,
-    widths,
-    clip,
-    depth_row,
-    view,
-    analytic,
-    tile_samples,
-    ntx,
-    nty,
-    fill,
-    counts,
-    cursor,
-    items,
+def run_tiles_kernel(
+    runs, screen, points, widths, clip, depth_row, view, analytic, tile_samples, ntx, nty, box
 ):
-    """Count (fill=False: counts[chunk, tile] += 1) or list (fill=True: items[cursor[chunk, tile]++] = r)
-    the runs of consecutive segments whose bounding box touches each tile. Chunks are fixed
-    ranges of runs, so each tile's list is in ascending run order and no two threads write alike."""
-    width = view[V_WIDTH]
-    height = view[V_HEIGHT]
-    for ch in prange(len(chunk_bounds) - 1):
-        for r in range(chunk_bounds[ch], chunk_bounds[ch + 1]):
-            ok, lo_x, lo_y, hi_x, hi_y = run_bounds(
-                r, runs, screen, points, widths, clip, depth_row, view, analytic
-            )
-            if ok == 0.0 or hi_x < 0.0 or hi_y < 0.0 or lo_x >= width or lo_y >= height:
-                continue
-            tx0 = max(0, int(math.floor(lo_x / tile_samples)))
-            tx1 = min(ntx - 1, int(math.floor(hi_x / tile_samples)))
-            ty0 = max(0, int(math.floor(lo_y / tile_samples)))
-            ty1 = min(nty - 1, int(math.floor(hi_y / tile_samples)))
-            for ty in range(ty0, ty1 + 1):
-                for tx in range(tx0, tx1 + 1):
-                    t = ty * ntx + tx
-                    if fill:
-                        items[cursor[ch, t]] = r
-                        cursor[ch, t] += 1
-                    else:
-                        counts[ch, t] += 1
+    """box (R, 4) int32: the tiles that each run's visible segments can cover (:func:`tile_box`)."""
+    for r in prange(runs.shape[0]):
+        ok, lo_x, lo_y, hi_x, hi_y = run_bounds(
+            r, runs, screen, points, widths, clip, depth_row, view, analytic
+        )
+        if ok == 0.0:
+            box[r, 0] = -1
+        else:
+            tile_box(lo_x, lo_y, hi_x, hi_y, view, tile_samples, ntx, nty, box, r)
 
 
 @njit(**KERNEL)
-def bin_triangles_kernel(chunk_bounds, tri_screen, view, tile_samples, ntx, nty, fill, counts, cursor, items):
-    """As :func:`bin_runs_kernel`, for projected triangles (F, 3, 3) by bounding box."""
+def triangle_tiles_kernel(tri_screen, view, tile_samples, ntx, nty, box):
+    """box (F, 4) int32: the tiles that each projected triangle's (F, 3, 3) bounding box touches."""
+    for f in prange(tri_screen.shape[0]):
+        lo_x = min(tri_screen[f, 0, 0], min(tri_screen[f, 1, 0], tri_screen[f, 2, 0]))
+        hi_x = max(tri_screen[f, 0, 0], max(tri_screen[f, 1, 0], tri_screen[f, 2, 0]))
+        lo_y = min(tri_screen[f, 0, 1], min(tri_screen[f, 1, 1], tri_screen[f, 2, 1]))
+        hi_y = max(tri_screen[f, 0, 1], max(tri_screen[f, 1, 1], tri_screen[f, 2, 1]))
+        if not (lo_x <= hi_x and lo_y <= hi_y):
+            box[f, 0] = -1  # NaN corners
+        else:
+            tile_box(lo_x, lo_y, hi_x, hi_y, view, tile_samples, ntx, nty, box, f)
+
+
+@njit(**KERNEL)
+def bin_boxes_kernel(chunk_bounds, box, ntx, fill, counts, cursor, items):
+    """Count (fill=False: counts[chunk, tile] += 1) or list (fill=True: items[cursor[chunk, tile]++] = i)
+    the items (runs or triangles) whose tile box (:func:`tile_box`) holds each tile. Chunks are fixed
+    ranges of items, so each tile's list is in ascending item order and no two threads write alike."""
     for ch in prange(len(chunk_bounds) - 1):
-        for f in range(chunk_bounds[ch], chunk_bounds[ch + 1]):
-            lo_x = min(tri_screen[f, 0, 0], min(tri_screen[f, 1, 0], tri_screen[f, 2, 0]))
-            hi_x = max(tri_screen[f, 0, 0], max(tri_screen[f, 1, 0], tri_screen[f, 2, 0]))
-            lo_y = min(tri_screen[f, 0, 1], min(tri_screen[f, 1, 1], tri_screen[f, 2, 1]))
-            hi_y = max(tri_screen[f, 0, 1], max(tri_screen[f, 1, 1], tri_screen[f, 2, 1]))
-            if not (lo_x <= hi_x and lo_y <= hi_y):
-                continue  # NaN corners
-            if hi_x < 0.0 or hi_y < 0.0 or lo_x >= view[V_WIDTH] or lo_y >= view[V_HEIGHT]:
+        for i in range(chunk_bounds[ch], chunk_bounds[ch + 1]):
+            if box[i, 0] < 0:
                 continue
-            tx0 = max(0, int(math.floor(lo_x / tile_samples)))
-            tx1 = min(ntx - 1, int(math.floor(hi_x / tile_samples)))
-            ty0 = max(0, int(math.floor(lo_y / tile_samples)))
-            ty1 = min(nty - 1, int(math.floor(hi_y / tile_samples)))
-            for ty in range(ty0, ty1 + 1):
-                for tx in range(tx0, tx1 + 1):
+            for ty in range(box[i, 1], box[i, 3] + 1):
+                for tx in range(box[i, 0], box[i, 2] + 1):
                     t = ty * ntx + tx
                     if fill:
-                        items[cursor[ch, t]] = f
+                        items[cursor[ch, t]] = i
                         cursor[ch, t] += 1
                     else:
                         counts[ch, t] += 1

@@ -466,53 +466,50 @@ def segment_runs(hair: HairPrims) -> np.ndarray:
     return out
 
 
+def bin_boxes(box: np.ndarray, ntx: int, nty: int) -> tuple[np.ndarray, np.ndarray]:
+    """(tile offsets (NT+1,) int64, item ids (E,) int32) from the items' tile boxes (N, 4) int32."""
+    bounds = _chunks(len(box))
+    counts = np.zeros((len(bounds) - 1, ntx * nty), dtype=np.int64)
+    if len(box):
+        _raster.bin_boxes_kernel(bounds, box, ntx, False, counts, counts, np.zeros(0, dtype=np.int32))
+    offsets, cursor = _lists(counts)
+    items = np.empty(int(offsets[-1]), dtype=np.int32)
+    if len(items):
+        _raster.bin_boxes_kernel(bounds, box, ntx, True, counts, cursor, items)
+    return offsets, items
+
+
 def bin_segments(hair: HairPrims, runs, screen: np.ndarray, view: View, tile_samples: int, analytic: bool):
     """(tile offsets (NT+1,) int64, run ids (E,) int32): the segment runs touching each tile."""
     ntx = -(-view.width // tile_samples)
     nty = -(-view.height // tile_samples)
-    bounds = _chunks(len(runs))
-    counts = np.zeros((len(bounds) - 1, ntx * nty), dtype=np.int64)
-    dummy = np.zeros(0, dtype=np.int32)
-    args = (
-        bounds,
-        runs,
-        screen,
-        hair.points,
-        hair.widths,
-        view.clip,
-        view.depth_row,
-        view.params,
-        analytic,
-        tile_samples,
-        ntx,
-        nty,
-    )
+    box = np.empty((len(runs), 4), dtype=np.int32)
     if len(runs):
-        _raster.bin_runs_kernel(*args, False, counts, counts, dummy)
-    offsets, cursor = _lists(counts)
-    items = np.empty(int(offsets[-1]), dtype=np.int32)
-    if len(items):
-        _raster.bin_runs_kernel(*args, True, counts, cursor, items)
-    return offsets, items
+        _raster.run_tiles_kernel(
+            runs,
+            screen,
+            hair.points,
+            hair.widths,
+            view.clip,
+            view.depth_row,
+            view.params,
+            analytic,
+            tile_samples,
+            ntx,
+            nty,
+            box,
+        )
+    return bin_boxes(box, ntx, nty)
 
 
 def bin_triangles(tri_screen: np.ndarray, view: View, tile_samples: int):
+    """(tile offsets (NT+1,) int64, triangle ids (E,) int32): the triangles touching each tile."""
     ntx = -(-view.width // tile_samples)
     nty = -(-view.height // tile_samples)
-    bounds = _chunks(len(tri_screen))
-    counts = np.zeros((len(bounds) - 1, ntx * nty), dtype=np.int64)
-    dummy = np.zeros(0, dtype=np.int32)
+    box = np.empty((len(tri_screen), 4), dtype=np.int32)
     if len(tri_screen):
-        _raster.bin_triangles_kernel(
-            bounds, tri_screen, view.params, tile_samples, ntx, nty, False, counts, counts, dummy
-        )
-    offsets, cursor = _lists(counts)
-    items = np.empty(int(offsets[-1]), dtype=np.int32)
-    if len(items):
-        _raster.bin_triangles_kernel(
-            bounds, tri_screen, view.params, tile_samples, ntx, nty, True, counts, cursor, items
-        )
-    return offsets, items
+        _raster.triangle_tiles_kernel(tri_screen, view.params, tile_samples, ntx, nty, box)
+    return bin_boxes(box, ntx, nty)
 
 
 def tile_scratch(tile: int, n: int, k: int, kbuffer: bool, num_lights: int) -> tuple[np.ndarray, ...]:
