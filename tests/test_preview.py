@@ -630,6 +630,48 @@ def test_rasterizer_matches_naive_twin(perspective, blending, opacity, samples):
     np.testing.assert_allclose(fb.rgba, want, atol=2e-5)
 
 
+def test_front_to_back_is_a_stable_bucket_sort_of_the_tile_list():
+    from hairtool.kernels.raster_hair import front_to_back
+
+    rng = np.random.default_rng(4)
+    key = rng.uniform(5.0, 50.0, 400).astype(np.float32)
+    key[[3, 77]] = np.nan
+    key[[5, 6, 7]] = key[8]  # equal keys keep their list order
+    items = rng.permutation(400).astype(np.int32)
+    first, count, nb = 20, 300, 16
+    buckets = np.zeros(nb + 1, np.int64)
+    order = np.full(count, -1, np.int32)
+    front_to_back(items, first, count, key, buckets, order)
+    mine = items[first : first + count]
+    k = key[mine]
+    finite = np.isfinite(k)
+    lo, hi = k[finite].min(), k[finite].max()
+    scaled = np.nan_to_num(k - lo) * ((nb - 1) / (hi - lo))
+    bucket = np.where(finite, np.clip(scaled.astype(np.int64), 0, nb - 1), nb - 1)
+    np.testing.assert_array_equal(order, mine[np.argsort(bucket, kind="stable")])
+    ordered = key[order]
+    assert (np.diff(ordered[np.isfinite(ordered)]) > -(hi - lo) / (nb - 1)).all()  # nearest first, per bucket
+
+
+@pytest.mark.parametrize("perspective", [False, True])
+def test_front_to_back_order_changes_no_pixel(perspective, monkeypatch):
+    """Alpha to coverage keeps the nearest fragment that passes its threshold, whatever the order the
+    tile's runs come in: taking them front to back (to fail most depth tests early) gives the same image."""
+    rng = np.random.default_rng(8)
+    strands = [s0 + np.cumsum(rng.normal(0, 1.0, (12, 3)), axis=0) for s0 in rng.uniform(-6, 6, (300, 3))]
+    hair = make_hair(strands, widths=0.05, colors=rng.uniform(0.2, 0.9, (300, 3)))
+    camera = persp_camera(eye=(0, 0, 30), near=5.0) if perspective else ortho_camera(12, 10)
+    light = Light(kind="distant", direction=(0.0, -0.6, -0.8), shadow=True, intensity=1.0)
+    scene = scene_of(hair, None, camera, (light,), resolution=(96, 80))
+    settings = replace(QUIET, samples=2, tile_size=16)
+    sorted_fb = R.render(scene, settings)
+    monkeypatch.setattr(R, "FRONT_TO_BACK", False)
+    plain_fb = R.render(scene, settings)
+    assert sorted_fb.rgba[..., 3].mean() > 0.2
+    np.testing.assert_array_equal(sorted_fb.rgba, plain_fb.rgba)
+    np.testing.assert_array_equal(sorted_fb.depth, plain_fb.depth)
+
+
 # ------------------------------------------------------------------------------------------
 # hard cases
 

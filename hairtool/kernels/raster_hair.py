@@ -739,6 +739,41 @@ def _fragment(
     frag_n[s] = cnt + 1
 
 
+@njit(**INLINE)
+def front_to_back(items, first, count, key, buckets, order):
+    """order[:count] = items[first:first + count] sorted approximately by key, nearest first: a
+    counting sort into len(buckets) - 1 buckets spanning the keys' range (stable within a bucket;
+    NaN keys last). Any order gives the same alpha-to-coverage image (up to depth ties); this one
+    makes most fragments fail the depth test before anything else is computed for them."""
+    lo = np.inf
+    hi = -np.inf
+    for i in range(first, first + count):
+        v = key[items[i]]
+        if abs(v) < np.inf:
+            lo = min(lo, v)
+            hi = max(hi, v)
+    nb = len(buckets) - 1
+    scale = (nb - 1) / (hi - lo) if hi > lo else 0.0
+    for b in range(nb + 1):
+        buckets[b] = 0
+    for i in range(first, first + count):
+        buckets[_bucket(key[items[i]], lo, scale, nb) + 1] += 1
+    for b in range(nb):
+        buckets[b + 1] += buckets[b]
+    for i in range(first, first + count):
+        b = _bucket(key[items[i]], lo, scale, nb)
+        order[buckets[b]] = items[i]
+        buckets[b] += 1
+
+
+@njit(**INLINE)
+def _bucket(v, lo, scale, nb):
+    """Bucket in [0, nb) of key v (non-finite keys last)."""
+    if not abs(v) < np.inf:
+        return nb - 1
+    return min(nb - 1, max(0, int((v - lo) * scale)))
+
+
 # ---------------------------------------------------------------------------------------- the tile kernel
 @njit(**KERNEL)
 def raster_tiles_kernel(
@@ -766,6 +801,7 @@ def raster_tiles_kernel(
     view,
     hair_offsets,
     hair_items,
+    run_near,
     # meshes
     tri_screen,
     tri_corners,
@@ -806,6 +842,8 @@ def raster_tiles_kernel(
     s_lut,
     s_colf,
     s_coli,
+    s_order,
+    s_buckets,
     # output
     out_rgba,
     out_depth,
@@ -822,7 +860,9 @@ def raster_tiles_kernel(
     every sample the exact area of its box inside the strip (:func:`strip_coverage`).
 
     mode MODE_ALPHA_TO_COVERAGE: one hair fragment per sample, the nearest whose alpha beats a
-    stratified per-(strand, pixel) threshold (no sorting). MODE_KBUFFER: the kmax nearest fragments
+    stratified per-(strand, pixel) threshold (no sorting of fragments; when ``run_near`` (R,) gives
+    each run's nearest depth, a tile takes its runs front to back, :func:`front_to_back`, so that
+    most fragments fail the depth test first; empty: list order). MODE_KBUFFER: the kmax nearest fragments
     per sample in depth order, blended front to back, and every other fragment accumulated into an
     order-independent tail (alpha-weighted mean of per-vertex colours; its total transmittance is
     exact) composited behind them.
@@ -922,8 +962,14 @@ def raster_tiles_kernel(
         for s in range(ns):
             front[s] = 1.0 / mesh_z[s] if persp else -mesh_z[s]
         # ---- hair fragments
-        for it in range(hair_offsets[t], hair_offsets[t + 1]):
-            run = hair_items[it]
+        first = hair_offsets[t]
+        count = hair_offsets[t + 1] - first
+        order = s_order[tid]
+        sort = len(run_near) > 0 and count > 1
+        if sort:
+            front_to_back(hair_items, first, count, run_near, s_buckets[tid], order)
+        for it in range(count):
+            run = order[it] if sort else hair_items[first + it]
             for j in range(runs[run, 2]):
                 k = runs[run, 0] + j
                 a = runs[run, 1] + j

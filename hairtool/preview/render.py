@@ -512,7 +512,24 @@ def bin_triangles(tri_screen: np.ndarray, view: View, tile_samples: int):
     return bin_boxes(box, ntx, nty)
 
 
-def tile_scratch(tile: int, n: int, k: int, kbuffer: bool, num_lights: int) -> tuple[np.ndarray, ...]:
+#: Alpha to coverage takes each tile's runs front to back (:func:`hairtool.kernels.raster_hair.front_to_back`):
+#: the same image up to exact depth ties, about a fifth faster on a dense groom (tests turn it off).
+FRONT_TO_BACK = True
+
+#: Buckets of the front-to-back counting sort of each tile's runs (alpha to coverage).
+DEPTH_BUCKETS = 1024
+
+
+def nearest_depth(runs: np.ndarray, screen: np.ndarray) -> np.ndarray:
+    """(R,) float32 view depth of each run's nearest vertex (its first, ..., up to the next run's first)."""
+    if len(runs) == 0:
+        return np.zeros(0, dtype=np.float32)
+    return np.minimum.reduceat(screen[:, 2], runs[:, 1])
+
+
+def tile_scratch(
+    tile: int, n: int, k: int, kbuffer: bool, num_lights: int, most: int = 0
+) -> tuple[np.ndarray, ...]:
     """Per-thread scratch of :func:`hairtool.kernels.raster_hair.raster_tiles_kernel`, in its order."""
     t = thread_rows()
     ns = (tile * n) ** 2
@@ -537,6 +554,8 @@ def tile_scratch(tile: int, n: int, k: int, kbuffer: bool, num_lights: int) -> t
         np.stack([np.arange(tile * n) // n, np.arange(tile * n) % n]).astype(np.int64),  # sample -> pixel
         np.empty((t, 2, _raster.COL_CHUNK)),  # thin ribbon's columns: depth key, parameter
         np.empty((t, 3, _raster.COL_CHUNK), np.int64),  # ... sample, minor index, kept columns
+        np.empty((t, most), np.int32),  # a tile's runs, front to back
+        np.empty((t, DEPTH_BUCKETS + 1), np.int64),  # ... the counting sort's buckets
     )
 
 
@@ -818,7 +837,13 @@ def render(
             elif name == "raster":
                 kbuffer = plan.blending == "kbuffer"
                 mode = _raster.MODE_KBUFFER if kbuffer else _raster.MODE_ALPHA_TO_COVERAGE
-                scratch = tile_scratch(settings.tile_size, n, settings.kbuffer_size, kbuffer, len(lights))
+                run_near = np.zeros(0, dtype=np.float32)
+                if not kbuffer and FRONT_TO_BACK:
+                    run_near = nearest_depth(runs, screen)
+                most = int(np.diff(hair_offsets).max()) if len(hair_items) else 0
+                scratch = tile_scratch(
+                    settings.tile_size, n, settings.kbuffer_size, kbuffer, len(lights), most
+                )
                 with parallel_chunksize(TILE_CHUNK):
                     _raster.raster_tiles_kernel(
                         mode,
@@ -845,6 +870,7 @@ def render(
                         main_view.params,
                         hair_offsets,
                         hair_items,
+                        run_near,
                         # meshes
                         tri_screen,
                         tri_corners,
