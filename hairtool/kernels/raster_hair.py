@@ -1338,7 +1338,8 @@ def shadow_depth_tiles_kernel(
     column it crosses), wider hair by point-sampling texel centres with the main pass's box coverage,
     so every strand casts a shadow; triangles as in the main pass.
     Zero-width strands cast nothing. s_zbuf, s_bary (T, tile^2) float32 and s_tri (T, tile^2) int32
-    are per-thread scratch.
+    are per-thread scratch (after a tile's triangles, s_tri and s_bary hold a thin line's columns:
+    at most tile of them).
     """
     height, width = out.shape
     ntx = (width + tile - 1) // tile
@@ -1375,6 +1376,8 @@ def shadow_depth_tiles_kernel(
                 s_bary[tid],
             )
         occluder = farthest_depth(zbuf, ns)  # hair behind a mesh covering the tile cannot lower it
+        col_s = s_tri[tid]
+        col_z = s_bary[tid]
         for it in range(hair_offsets[t], hair_offsets[t + 1]):
             run = hair_items[it]
             for j in range(runs[run, 2]):
@@ -1405,21 +1408,25 @@ def shadow_depth_tiles_kernel(
                     lo_u, hi_u, lo_v, hi_v = sy0, sy1, sx0, sx1
                     uu0, vv0, du, dv = y0, x0, dy, dx
                 if max(w0, w1) <= 1.0:
-                    # at most a texel wide: a one-texel line, the texel holding the axis in every column
+                    # at most a texel wide: a one-texel line, the texel holding the axis in every column.
+                    # A vectorized loop finds each column's texel and depth (the triangles' scratch,
+                    # free by now, holds them), then a branch-free one keeps the nearer depths
                     first_u, last_u = major_range(x_major, x0, y0, x1, y1, nx, ny, THIN_REACH_BOX, lo_u, hi_u)
                     slope = dv / du
-                    for iu in range(first_u, last_u + 1):
+                    m = last_u + 1 - first_u
+                    for c in range(m):
+                        iu = first_u + c
                         iv = int(math.floor(vv0 + (iu + 0.5 - uu0) * slope))
-                        if iv < lo_v or iv >= hi_v:
-                            continue
-                        ix, iy = (iu, iv) if x_major else (iv, iu)
-                        tt = thin_param(ix, iy, x0, y0, dx, dy, inv_len2, True)
-                        if tt < 0.0:
-                            continue
-                        z = depth_at(tt, z0, z1, iz0, iz1, persp)
-                        s = (iy - sy0) * stride + (ix - sx0)
-                        if z < zbuf[s]:
-                            zbuf[s] = z
+                        ix = iu if x_major else iv
+                        iy = iv if x_major else iu
+                        tt = ((ix + 0.5 - x0) * dx + (iy + 0.5 - y0) * dy) * inv_len2
+                        inside = iv >= lo_v and iv < hi_v and tt >= 0.0 and tt <= 1.0
+                        col_s[c] = (iy - sy0) * stride + (ix - sx0) if inside else -1
+                        col_z[c] = depth_at(tt, z0, z1, iz0, iz1, persp)
+                    for c in range(m):
+                        sc = col_s[c]
+                        if sc >= 0:
+                            zbuf[sc] = min(zbuf[sc], col_z[c])
                     continue
                 first_u, last_u = major_range(x_major, x0, y0, x1, y1, nx, ny, h, lo_u, hi_u)
                 v0, slope, half, u0 = band(x_major, x0, y0, nx, ny, h)
