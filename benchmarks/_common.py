@@ -36,6 +36,35 @@ def fresh_process_seconds(code: str) -> float:
     return time.perf_counter() - t
 
 
+class StealMeter:
+    """Share of CPU time the hypervisor gave to other guests (``steal`` in /proc/stat) between
+    construction and :meth:`percent`: on a shared VM the wall-clock figures of a run with much steal
+    are slower than the machine is. None where /proc/stat is not readable (not Linux)."""
+
+    def __init__(self) -> None:
+        self.start = self._read()
+
+    @staticmethod
+    def _read():
+        try:
+            with open("/proc/stat") as f:
+                return [int(v) for v in f.readline().split()[1:]]
+        except (OSError, ValueError):
+            return None
+
+    def percent(self) -> float | None:
+        end = self._read()
+        if self.start is None or end is None:
+            return None
+        delta = [b - a for a, b in zip(self.start, end)]
+        total = sum(delta)
+        return 100.0 * delta[7] / total if total > 0 and len(delta) > 7 else None
+
+    def line(self) -> str:
+        p = self.percent()
+        return "CPU time stolen by the hypervisor during the run: " + ("n/a" if p is None else f"{p:.0f} %")
+
+
 def table(header: list[str], rows: list[list]) -> str:
     out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for r in rows:

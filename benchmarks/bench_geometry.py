@@ -44,6 +44,9 @@ sys.path.insert(0, str(ROOT))
 from hairtool import geometry as geo  # noqa: E402
 from hairtool.curves import Basis, Curves  # noqa: E402
 
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from _common import StealMeter  # noqa: E402
+
 SINTEL = ROOT.parent / "shared" / "assets" / "sintel_lite" / "sintel_lite.usdc"
 if not SINTEL.exists():
     SINTEL = Path("/work/shared/assets/sintel_lite/sintel_lite.usdc")
@@ -366,10 +369,11 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=None, help="timed batches per figure (default 7)")
     args = parser.parse_args()
     repeat = args.repeat or (3 if args.quick else 7)
+    steal = StealMeter()
     print(f"Machine: {machine()}; load average at start {os.getloadavg()[0]:.2f}\n")
     if args.only == "throughput":
         print(throughput_table(20_000 if args.quick else 100_000, repeat))
-        print(f"\nLoad average at the end: {os.getloadavg()[0]:.2f}")
+        print(f"\nLoad average at the end: {os.getloadavg()[0]:.2f}; {steal.line()}")
         return
     grooms = {"synthetic curly groom": curly_groom(200 if args.quick else 1000)}
     sample = sample_groom()
@@ -390,12 +394,13 @@ def main() -> None:
         print("## Rotation-minimizing vs naive fixed-up frames (k = 4, up = +Y)\n")
         print(frames_table({"hard cases": hard_cases(), **grooms}, repeat) + "\n")
     if args.only == "accuracy" or args.only == "frames":
-        print(f"Load average at the end: {os.getloadavg()[0]:.2f}")
+        print(f"Load average at the end: {os.getloadavg()[0]:.2f}; {steal.line()}")
         return
     print("## Throughput\n")
     print(throughput_table(20_000 if args.quick else 100_000, repeat))
     print(
-        f"\nLoad average at the end: {os.getloadavg()[0]:.2f} (other processes on the machine skew timings)"
+        f"\nLoad average at the end: {os.getloadavg()[0]:.2f} (other processes on the machine skew timings); "
+        + steal.line()
     )
 
 

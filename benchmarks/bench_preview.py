@@ -123,10 +123,12 @@ def main() -> None:
     parser.add_argument("--save", default="", help="write the reference image (PNG) here")
     args = parser.parse_args()
 
+    from _common import StealMeter
     from numba import get_num_threads
 
     from hairtool.preview.scene import PreviewSettings
 
+    steal = StealMeter()
     t0 = time.perf_counter()
     scene = build_scene(args.hairs, args.segments, args.size, args.size)
     build_seconds = time.perf_counter() - t0
@@ -186,7 +188,16 @@ def main() -> None:
             write_image(args.save, fb.over(st.background), srgb=True)
     first = first_run(args)
     if args.json:
-        print(json.dumps({"results": results, "first_run": first, "build": build_seconds}))
+        print(
+            json.dumps(
+                {
+                    "results": results,
+                    "first_run": first,
+                    "build": build_seconds,
+                    "steal_percent": steal.percent(),
+                }
+            )
+        )
         return
     hair = scene.hair
     print(
@@ -206,6 +217,7 @@ def main() -> None:
             f"| {slow} |"
         )
     print(f"| first run in a fresh process (64x64 scene, two configurations) | {first:.2f} | | | | |")
+    print(f"\n{steal.line()}")
 
 
 if __name__ == "__main__":
