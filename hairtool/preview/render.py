@@ -840,7 +840,7 @@ def render(
                 run_near = np.zeros(0, dtype=np.float32)
                 if not kbuffer and FRONT_TO_BACK:
                     run_near = nearest_depth(runs, screen)
-                most = int(np.diff(hair_offsets).max()) if len(hair_items) else 0
+                most = int(np.diff(hair_offsets).max()) if len(run_near) and len(hair_items) else 0
                 scratch = tile_scratch(
                     settings.tile_size, n, settings.kbuffer_size, kbuffer, len(lights), most
                 )
