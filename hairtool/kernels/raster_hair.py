@@ -1025,13 +1025,12 @@ def raster_tiles_kernel(
                                 iv = int(math.floor(vv0 + (iu + 0.5 - uu0) * slope))
                                 ix = iu if x_major else iv
                                 iy = iv if x_major else iu
-                                tt = ((ix + 0.5 - x0) * dx + (iy + 0.5 - y0) * dy) * inv_len2
+                                tt = thin_param(ix, iy, x0, y0, dx, dy, inv_len2, last)
                                 key = depth_key(tt, z0, z1, iz0, iz1, persp)
                                 inside = (
                                     iv >= lo_v
                                     and iv < hi_v
                                     and tt >= 0.0
-                                    and (tt < 1.0 or (tt == 1.0 and last))
                                     and key <= key_near
                                     and key >= key_far
                                 )
@@ -1419,8 +1418,8 @@ def shadow_depth_tiles_kernel(
                         iv = int(math.floor(vv0 + (iu + 0.5 - uu0) * slope))
                         ix = iu if x_major else iv
                         iy = iv if x_major else iu
-                        tt = ((ix + 0.5 - x0) * dx + (iy + 0.5 - y0) * dy) * inv_len2
-                        inside = iv >= lo_v and iv < hi_v and tt >= 0.0 and tt <= 1.0
+                        tt = thin_param(ix, iy, x0, y0, dx, dy, inv_len2, True)
+                        inside = iv >= lo_v and iv < hi_v and tt >= 0.0
                         col_s[c] = (iy - sy0) * stride + (ix - sx0) if inside else -1
                         col_z[c] = depth_at(tt, z0, z1, iz0, iz1, persp)
                     for c in range(m):
