@@ -69,6 +69,8 @@ LIFT = 0.004
 DIM_HAIR, DIM_GUIDES = 0.25, 0.3
 
 _WINDOW_KEY = "VTK_DEFAULT_OPENGL_WINDOW"
+#: VTK's OpenGL windows that never appear on screen: VTK falls back to them where X fails.
+OFFSCREEN_WINDOWS = frozenset({"vtkEGLRenderWindow", "vtkOSOpenGLRenderWindow"})
 _ANSI = re.compile(r"\x1b\[[0-9;]*m")
 
 #: Field-data keys that record what :func:`polydata_to_curves` needs to rebuild Curves.
@@ -988,5 +990,15 @@ def run_inspect(
                 "OpenGL (EGL/OSMesa, or X via xvfb-run); see docs/inspect.md"
             )
     else:
+        window = plotter.render_window.GetClassName()
+        if window in OFFSCREEN_WINDOWS:
+            plotter.close()
+            shown = os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+            raise UsageError(
+                f"hairtool inspect: VTK could not open a window on display {shown!r} and fell back to "
+                f"{window}, which draws off screen (an X server without GLX, or one that refused the "
+                "connection): render with --screenshot OUT.png, or install Mesa's GLX "
+                "(apt-get install libglx-mesa0 libgl1-mesa-dri)"
+            )
         plotter.show(title=f"hairtool inspect {os.path.basename(os.fspath(path))}")
     return result

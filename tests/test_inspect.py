@@ -356,31 +356,45 @@ plotter.close()
 """
 
 
-@pytest.mark.skipif(
+_NO_XVFB = pytest.mark.skipif(
     shutil.which("xvfb-run") is None, reason="xvfb-run not installed (apt-get install xvfb xauth)"
 )
-def test_a_window_under_xvfb_picks_the_clicked_child(offscreen, baked):
-    path, _ = baked
-    child = 700
-    run = subprocess.run(
-        [
-            "xvfb-run",
-            "-a",
-            "-s",
-            "-screen 0 640x480x24",
-            sys.executable,
-            "-c",
-            _WINDOW,
-            str(path),
-            str(child),
-        ],
+
+
+def _under_xvfb(args, server="-screen 0 640x480x24"):
+    return subprocess.run(
+        ["xvfb-run", "-a", "-s", server, sys.executable, *args],
         capture_output=True,
         text=True,
         timeout=180,
     )
-    assert run.returncode == 0, run.stderr[-2000:]
-    window, picked, nearest = run.stdout.split()[-3:]
-    assert window != "vtkEGLRenderWindow" and picked != "None" and nearest == "True", run.stdout
+
+
+@_NO_XVFB
+def test_a_window_under_xvfb_picks_the_clicked_child(offscreen, baked):
+    path, _ = baked
+    child = 700
+    # xvfb-run -a now and then hands over a display whose server refuses the first connection
+    # ("bad X server connection"); VTK then falls back to EGL. Up to three fresh servers.
+    for _attempt in range(3):
+        run = _under_xvfb(["-c", _WINDOW, str(path), str(child)])
+        assert run.returncode == 0, run.stderr[-2000:]
+        window, picked, nearest = run.stdout.split()[-3:]
+        if window not in ("vtkEGLRenderWindow", "vtkOSOpenGLRenderWindow"):
+            break
+    if window != "vtkXOpenGLRenderWindow" and "Failed to load GLX" in run.stderr:
+        pytest.skip("Xvfb here has no GLX (Mesa's libglx-mesa0 missing): VTK cannot open an X window")
+    assert window == "vtkXOpenGLRenderWindow", (window, run.stderr[-2000:])
+    assert picked != "None" and nearest == "True", run.stdout
+
+
+@_NO_XVFB
+def test_inspect_refuses_a_window_that_vtk_turned_off_screen(offscreen, baked):
+    """An X server without GLX: VTK falls back to EGL, whose window never shows. Exit 2, not a hang."""
+    path, _ = baked
+    run = _under_xvfb(["-m", "hairtool", "inspect", str(path)], "-screen 0 640x480x24 -extension GLX")
+    assert run.returncode == 2, (run.returncode, run.stderr[-2000:])
+    assert "could not open a window" in run.stderr and "--screenshot" in run.stderr, run.stderr[-2000:]
 
 
 @pytest.mark.assets
