@@ -301,6 +301,35 @@ def test_tessellate_matches_twin(basis, pin_ends, linear_as):
         np.testing.assert_allclose(tess.binormals[sl], bb, atol=1e-7, err_msg=f"curve {c}")
 
 
+@pytest.mark.parametrize("basis", list(Basis))
+@pytest.mark.parametrize("pin_ends", [True, False])
+def test_tessellate_in_lane_batches_matches_twin(basis, pin_ends):
+    """Every hard case LANES times in a row (moved and turned per copy), so that the lane path gets
+    each one as a whole batch of one layout: it takes it or hands it over, and either way the result
+    is the twin's."""
+    rng = np.random.default_rng(int(basis) * 10 + pin_ends + 5)
+    hard = _hard_curves(rng)
+    curves = []
+    for pts in hard:
+        for _ in range(_tess.LANES):
+            q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+            curves.append(pts @ q + rng.normal(scale=10, size=3))
+    fallback = np.array([0.3, 0.4, 0.5])
+    tess = geo.tessellate(
+        _curves(curves, basis), 3, pin_ends=pin_ends, fallback_tangent=fallback, dtype=np.float64
+    )
+    for c, pts in enumerate(curves):
+        x, tan = twin_evaluate(pts, basis, 3, pin_ends, True, fallback)
+        sl = slice(tess.offsets[c], tess.offsets[c + 1])
+        scale = max(1.0, _extent(pts), float(np.abs(pts).max(initial=0.0)))
+        np.testing.assert_allclose(tess.points[sl], x, atol=1e-12 * scale, err_msg=f"curve {c}")
+        np.testing.assert_allclose(tess.tangents[sl], tan, atol=1e-9, err_msg=f"curve {c}")
+        pos_tol = geo.POS_TOL_EPS * np.finfo(np.float64).eps * _extent(pts)
+        nn, bb = twin_frames(x, tan, pos_tol)
+        np.testing.assert_allclose(tess.normals[sl], nn, atol=1e-7, err_msg=f"curve {c}")
+        np.testing.assert_allclose(tess.binormals[sl], bb, atol=1e-7, err_msg=f"curve {c}")
+
+
 @pytest.mark.parametrize("pin_ends", [True, False])
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
 def test_bspline_matches_scipy(pin_ends, dtype):
@@ -690,6 +719,76 @@ def test_fast_path_takes_smooth_curves_and_leaves_the_hard_ones(k):
             names = ["none", "one", "two", "three", "zero length", "duplicates"]
             assert not taken[len(smooth) : len(smooth) + len(names)][[0, 1, 4, 5]].any()
             assert taken[len(smooth) + 2 : len(smooth) + 4].all()  # two and three points are smooth
+
+
+@njit
+def _lane_batches(points, offsets, basis, out_offsets, weights, dweights, k, consts, scratch):
+    """What the lane path does with each whole batch of LANES curves (it writes into throwaway arrays)."""
+    num = (len(offsets) - 1) // _tess.LANES
+    zero = np.zeros((len(offsets) - 1, 3), points.dtype)
+    out = np.zeros((out_offsets[-1], 3), points.dtype)
+    done = np.zeros(num, np.int64)
+    for b in range(num):
+        done[b] = _tess._lane_batch(
+            b * _tess.LANES, points, offsets, basis, out_offsets, weights, dweights, k, True, True, zero,
+            zero, consts, True, scratch[0], out, out, out, out,
+        )  # fmt: skip
+    return done
+
+
+def _kinked(rng, n):
+    """A smooth strand of n control points with one 100-degree corner in the middle: no derivative
+    vanishes, but at k = 1 the corner's step turns too far for the double reflection."""
+    a = np.cumsum(np.tile([0.0, 1.0, 0.0], (n // 2, 1)), axis=0)
+    b = a[-1] + np.cumsum(
+        np.tile([np.sin(np.radians(100)), np.cos(np.radians(100)), 0.0], (n - n // 2, 1)), axis=0
+    )
+    return np.concatenate([a, b]) + rng.normal(scale=0.01, size=(n, 3))
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("basis", list(Basis))
+@pytest.mark.parametrize("k", [1, 4])
+def test_lane_batches_match_the_general_path(monkeypatch, dtype, basis, k):
+    """Batches of LANES curves of one layout go through the lane path: a smooth batch is taken, one
+    with a curve whose derivative vanishes inside is handed over whole, one with a corner the double
+    reflection refuses is taken with that lane carried by carry_normal, and curves in a different
+    layout or left over after the last whole batch go one by one. All agree with the general path."""
+    lanes = _tess.LANES
+    rng = np.random.default_rng(int(basis) * 10 + k + 100)
+    n = 10
+    smooth = [c[:n] for c in _smooth_curves(rng, 200) if len(c) >= n]
+    assert len(smooth) >= 4 * lanes
+    dup = np.cumsum(rng.normal(size=(n, 3)), axis=0)
+    dup[4:7] = dup[4]  # three equal control points: a B-spline's derivative vanishes there
+    batches = [
+        smooth[:lanes],
+        smooth[lanes : 2 * lanes - 1] + [dup],
+        smooth[2 * lanes : 3 * lanes - 1] + [_kinked(rng, n)],
+        smooth[3 * lanes : 4 * lanes - 1] + [smooth[0][:7]],  # one curve of another count
+    ]
+    curves = [c for b in batches for c in b] + smooth[4 * lanes : 4 * lanes + 5]
+    curves = _curves(curves, basis)
+    points, _, offsets, b = geo._check_curves(curves, np.dtype(dtype))
+    out_offsets = geo.offsets_from_counts(geo.sample_counts(curves, k))
+    w, d = geo.basis_tables(k, dtype)
+    done = _lane_batches(
+        points, offsets, b, out_offsets, w, d, k, geo._consts(np.dtype(dtype)), _tess.make_scratch(dtype)
+    )
+    assert done[0] == _tess.LANE_DONE and done[2] == _tess.LANE_DONE and done[3] == _tess.LANE_NO, done
+    if basis in (Basis.BSPLINE, Basis.LINEAR):  # (linear curves are B-spline control polygons here)
+        assert done[1] == _tess.LANE_HANDED_OVER
+    ref = np.array([0.0, 0.0, 1.0])
+    fast = geo.tessellate(curves, k, dtype=dtype, root_reference=ref)
+    monkeypatch.setattr(geo, "_FAST_PATH", False)
+    general = geo.tessellate(curves, k, dtype=dtype, root_reference=ref)
+    eps = float(np.finfo(dtype).eps)
+    scale = max(1.0, float(np.abs(curves.points).max()))
+    np.testing.assert_allclose(fast.points, general.points, rtol=0, atol=64 * eps * scale)
+    np.testing.assert_allclose(fast.tangents, general.tangents, rtol=0, atol=64 * eps)
+    tol = FRAME_TOL[np.dtype(dtype).name]
+    np.testing.assert_allclose(fast.normals, general.normals, rtol=0, atol=tol)
+    np.testing.assert_allclose(fast.binormals, general.binormals, rtol=0, atol=tol)
 
 
 #: Largest normal/binormal difference between the two paths (measured: 8.9e-7 and 1.2e-15).

@@ -3,7 +3,9 @@
 Families: random walks, helices of tiny and huge radius, 180-degree hairpins (exact and nearly),
 duplicated consecutive points, collinear points that double back, strands along the reference
 axis, and curves of 0..3 control points; each optionally moved by 1e5 and scaled by 1e-4, with every
-basis and both ``pin_ends``.  Asserted bounds (float32; float64 is far tighter):
+basis and both ``pin_ends``; half the lists repeat each curve LANES times (turned), so that the
+tessellation kernel's lane path sees whole batches of every family.
+Asserted bounds (float32; float64 is far tighter):
 
 * no NaN or inf anywhere;
 * T, N, B unit and orthogonal to 1e-5, B = T x N;
@@ -27,6 +29,7 @@ from hypothesis import strategies as st
 
 from hairtool import geometry as geo
 from hairtool.curves import Basis, Curves
+from hairtool.kernels import tessellate as _tess
 
 SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -72,6 +75,17 @@ def hard_curve(draw) -> np.ndarray:
 def hard_curves(draw) -> tuple[Curves, list[np.ndarray]]:
     curves = draw(st.lists(hard_curve(), min_size=1, max_size=4))
     basis = draw(st.lists(st.sampled_from(list(Basis)), min_size=len(curves), max_size=len(curves)))
+    if draw(st.booleans()):
+        # each curve LANES times in a row, turned differently each time: the tessellation kernel's
+        # lane path then gets whole batches of one layout
+        rng = np.random.default_rng(draw(st.integers(0, 2**31 - 1)))
+        copies = []
+        for pts in curves:
+            for _ in range(_tess.LANES):
+                q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+                copies.append(pts.reshape(-1, 3) @ q)
+        curves = copies
+        basis = np.repeat(basis, _tess.LANES).tolist()
     pts = np.concatenate([c.reshape(-1, 3) for c in curves]).astype(np.float32)
     cv = Curves(pts, np.array([len(c) for c in curves], np.int32), np.array(basis, np.int8))
     return cv, curves

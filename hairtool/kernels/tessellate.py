@@ -134,11 +134,37 @@ U_T_1 = np.uint64((_T + 1) * ROW)
 U_T_2 = np.uint64((_T + 2) * ROW)
 
 
+#: Curves in one batch of the lane path (:func:`_lane_batch`): each quantity of one sample is a run
+#: of LANES values, one per curve, so that its loops run across curves (one 64-byte line of float32).
+LANES = 16
+#: Samples (and expanded control points) of a lane batch's curves at most.
+LANE_SAMPLES = 1040
+#: The lane scratch, after the per-curve rows: sample i's quantity r (points 0-2, tangents 3-5,
+#: normals 6-8) of lane l at (i * _NR + r) * LANES + l, so that one loop's accesses are one pointer
+#: plus constants (LLVM then proves them apart and vectorizes without alias checks); then the
+#: expanded control points, point q's axis a at (3 q + a) * LANES + l; then one row each of the
+#: lanes' squared position and derivative tolerances and of their flags.
+_NR = 9
+_LP = 0
+_LT = 3
+_LN = 6
+LANE0 = SCRATCH_ROWS * ROW + 16  # lane region start, a whole number of 64-byte lines in
+_LQ = _NR * LANE_SAMPLES * LANES
+_LTOL = _LQ + 3 * LANE_SAMPLES * LANES
+LANE_SIZE = _LTOL + 3 * LANES
+
+
 def make_scratch(dtype) -> np.ndarray:
-    """Per-thread scratch of :func:`_fast_curve`: (threads, SCRATCH_ROWS * ROW + pad) in the compute
-    dtype, padded so that no 64-byte line is shared between threads."""
-    size = SCRATCH_ROWS * ROW + 64 // np.dtype(dtype).itemsize
-    return np.empty((thread_rows(), size), dtype)
+    """Per-thread scratch of :func:`_fast_curve` and :func:`_lane_batch`: (threads, size) in the compute
+    dtype, each row starting on a 64-byte line (so that every lane run fills one or two lines) and
+    a whole number of lines long (no line shared between threads)."""
+    dt = np.dtype(dtype)
+    line = 64 // dt.itemsize
+    size = -(-(LANE0 + LANE_SIZE) // line) * line
+    rows = thread_rows()
+    buf = np.empty(rows * size + line, dt)
+    skip = (-buf.ctypes.data % 64) // dt.itemsize
+    return buf[skip : skip + rows * size].reshape(rows, size)
 
 
 @njit(cache=True, _nrt=False, fastmath=FASTMATH, error_model="numpy", inline="always")
@@ -225,21 +251,32 @@ def _chord_tangent(sc, end, k, ns, num, pos_tol2):
 
 @njit(cache=True, _nrt=False, fastmath=FASTMATH, error_model="numpy", inline="always")
 def _dr_step(a, b, s, pos_tol2, one, half, cos_max_turn):
+    """:func:`_dr_matrix` of the step from column s of ``a`` to column s of ``b``."""
+    return _dr_matrix(
+        a[_T * ROW + s],
+        a[(_T + 1) * ROW + s],
+        a[(_T + 2) * ROW + s],
+        b[_T * ROW + s],
+        b[(_T + 1) * ROW + s],
+        b[(_T + 2) * ROW + s],
+        b[_P * ROW + s] - a[_P * ROW + s],
+        b[(_P + 1) * ROW + s] - a[(_P + 1) * ROW + s],
+        b[(_P + 2) * ROW + s] - a[(_P + 2) * ROW + s],
+        pos_tol2,
+        one,
+        half,
+        cos_max_turn,
+    )
+
+
+@njit(cache=True, _nrt=False, fastmath=FASTMATH, error_model="numpy", inline="always")
+def _dr_matrix(tx, ty, tz, ux, uy, uz, vx, vy, vz, pos_tol2, one, half, cos_max_turn):
     """Flag (1 where the guards refuse) and the matrix D (row-major) of the double reflection from
-    column s of ``a`` to column s of ``b``: :func:`hairtool.kernels.frames.carry_normal` written as
-    N' = N + D N, D = -(a v^T + w z^T)."""
+    unit tangent T to unit tangent U over chord v: :func:`hairtool.kernels.frames.carry_normal`
+    written as N' = N + D N, D = -(a v^T + w z^T)."""
     two = one + one
     four = two + two
     zero = one - one
-    tx = a[_T * ROW + s]
-    ty = a[(_T + 1) * ROW + s]
-    tz = a[(_T + 2) * ROW + s]
-    ux = b[_T * ROW + s]
-    uy = b[(_T + 1) * ROW + s]
-    uz = b[(_T + 2) * ROW + s]
-    vx = b[_P * ROW + s] - a[_P * ROW + s]
-    vy = b[(_P + 1) * ROW + s] - a[(_P + 1) * ROW + s]
-    vz = b[(_P + 2) * ROW + s] - a[(_P + 2) * ROW + s]
     ok, c1, vt, vu, _ = double_reflection_guard(
         tx, ty, tz, ux, uy, uz, vx, vy, vz, pos_tol2, one, half, cos_max_turn
     )
@@ -497,6 +534,282 @@ def _fast_curve(
     return True
 
 
+#: What :func:`_lane_batch` did: nothing (the curves differ in layout, or are too long), all of them,
+#: or nothing after all (a curve needs a per-curve path: the next LANES curves take them).
+LANE_NO = 0
+LANE_DONE = 1
+LANE_HANDED_OVER = 2
+
+
+@njit(cache=True, _nrt=False, fastmath=FASTMATH, error_model="numpy", inline="always")
+def _lane_chord(sc, lane, end, num, pos_tol2):
+    """:func:`_chord_tangent` of lane ``lane`` in the lane scratch (sample-major, see LANES)."""
+    step = 1 if end == 0 else -1
+    i = end + step
+    while 0 <= i < num:
+        a = end if end == 0 else i
+        b = i if end == 0 else end
+        dx = sc[(b * _NR + _LP) * LANES + lane] - sc[(a * _NR + _LP) * LANES + lane]
+        dy = sc[(b * _NR + _LP + 1) * LANES + lane] - sc[(a * _NR + _LP + 1) * LANES + lane]
+        dz = sc[(b * _NR + _LP + 2) * LANES + lane] - sc[(a * _NR + _LP + 2) * LANES + lane]
+        d2 = dx * dx + dy * dy + dz * dz
+        if d2 > pos_tol2:
+            inv = np.sqrt(d2) ** -1
+            sc[(end * _NR + _LT) * LANES + lane] = dx * inv
+            sc[(end * _NR + _LT + 1) * LANES + lane] = dy * inv
+            sc[(end * _NR + _LT + 2) * LANES + lane] = dz * inv
+            return True
+        i += step
+    return False
+
+
+@njit(cache=True, _nrt=False, fastmath=FASTMATH, error_model="numpy", forceinline=True)
+def _lane_batch(
+    c0,
+    points,
+    offsets,
+    basis,
+    out_offsets,
+    weights,
+    dweights,
+    k,
+    pin_ends,
+    linear_as_bspline,
+    reference,
+    root_normals,
+    consts,
+    want_frames,
+    scratch,
+    out_points,
+    out_tangents,
+    out_normals,
+    out_binormals,
+):
+    """Curves c0 .. c0 + LANES - 1 together, one per SIMD lane, where they share their layout (the
+    same control point count and basis); returns LANE_NO, LANE_DONE or LANE_HANDED_OVER.
+
+    It computes what :func:`_fast_curve` computes, with the same arithmetic per curve, but every loop
+    runs across the batch's curves: the points and derivatives of one sample, and, above all, the
+    serial carrying of the normal, whose latency one curve at a time cannot hide.  A step the
+    double reflection's guards refuse, and the re-orthonormalization every RENORM_EVERY samples,
+    are done per lane.  It hands the batch over, before writing anything, where a curve's
+    derivative vanishes inside it or at an end with no distinct sample to take the chord to.
+    """
+    n = offsets[c0 + 1] - offsets[c0]
+    b0 = basis[c0]
+    for lane in range(1, LANES):
+        if offsets[c0 + lane + 1] - offsets[c0 + lane] != n or basis[c0 + lane] != b0:
+            return LANE_NO
+    if n < 2:
+        return LANE_NO
+    eb, lead, spans, vstep = curve_layout(n, b0, pin_ends, linear_as_bspline)
+    num = spans * k + 1
+    nq = (spans - 1) * vstep + 4  # expanded control points read
+    if spans <= 0 or num > LANE_SAMPLES or nq > LANE_SAMPLES:
+        return LANE_NO
+    one = consts[ONE]
+    zero = one - one
+    half = one / (one + one)
+    last = n - 1
+    sc = scratch[LANE0:]
+    qs = sc[_LQ:]
+    tol = sc[_LTOL:]
+    # tolerances and expanded control points (repeated ends by clamping), relative to each root
+    for lane in range(LANES):
+        p0 = offsets[c0 + lane]
+        _, tol[lane], tol[LANES + lane] = curve_tolerances(points, p0, n, consts)
+        ox = points[p0, 0]
+        oy = points[p0, 1]
+        oz = points[p0, 2]
+        ql = qs[lane:]
+        for q in range(nq):
+            i = p0 + min(max(q - lead, 0), last)
+            ql[(3 * q) * LANES] = out_points.dtype.type(points[i, 0] - ox)
+            ql[(3 * q + 1) * LANES] = out_points.dtype.type(points[i, 1] - oy)
+            ql[(3 * q + 2) * LANES] = out_points.dtype.type(points[i, 2] - oz)
+    # points and unit tangents, sample by sample (the tip is t = 1 of the last span)
+    vanish = False  # at an interior sample
+    for s in range(spans):
+        q = qs[s * vstep * 3 * LANES :]
+        for j in range(k + 1 if s == spans - 1 else k):
+            w0 = weights[eb, j, 0]
+            w1 = weights[eb, j, 1]
+            w2 = weights[eb, j, 2]
+            w3 = weights[eb, j, 3]
+            g0 = dweights[eb, j, 0]
+            g1 = dweights[eb, j, 1]
+            g2 = dweights[eb, j, 2]
+            i = s * k + j
+            o = sc[i * _NR * LANES :]
+            interior = (i > 0) & (i < num - 1)
+            for lane in range(LANES):
+                ax = q[lane]
+                ay = q[LANES + lane]
+                az = q[2 * LANES + lane]
+                bx = q[3 * LANES + lane]
+                by = q[4 * LANES + lane]
+                bz = q[5 * LANES + lane]
+                cx = q[6 * LANES + lane]
+                cy = q[7 * LANES + lane]
+                cz = q[8 * LANES + lane]
+                dx = q[9 * LANES + lane]
+                dy = q[10 * LANES + lane]
+                dz = q[11 * LANES + lane]
+                o[_LP * LANES + lane] = w0 * ax + w1 * bx + w2 * cx + w3 * dx
+                o[(_LP + 1) * LANES + lane] = w0 * ay + w1 * by + w2 * cy + w3 * dy
+                o[(_LP + 2) * LANES + lane] = w0 * az + w1 * bz + w2 * cz + w3 * dz
+                ex = g0 * (bx - ax) + g1 * (cx - bx) + g2 * (dx - cx)
+                ey = g0 * (by - ay) + g1 * (cy - by) + g2 * (dy - cy)
+                ez = g0 * (bz - az) + g1 * (cz - bz) + g2 * (dz - cz)
+                t2 = ex * ex + ey * ey + ez * ez
+                ok = t2 > tol[LANES + lane]
+                inv = one / np.sqrt(t2)
+                o[_LT * LANES + lane] = ex * inv if ok else zero
+                o[(_LT + 1) * LANES + lane] = ey * inv if ok else zero
+                o[(_LT + 2) * LANES + lane] = ez * inv if ok else zero
+                vanish |= (not ok) & interior
+    if vanish:
+        return LANE_HANDED_OVER
+    tip = (num - 1) * _NR * LANES
+    for lane in range(LANES):
+        p0 = offsets[c0 + lane]
+        if lead == 2:
+            # a pinned B-spline ends on its last control point
+            sc[tip + _LP * LANES + lane] = points[p0 + last, 0] - points[p0, 0]
+            sc[tip + (_LP + 1) * LANES + lane] = points[p0 + last, 1] - points[p0, 1]
+            sc[tip + (_LP + 2) * LANES + lane] = points[p0 + last, 2] - points[p0, 2]
+        # a vanishing derivative at the root or tip takes the chord to the nearest distinct sample
+        for end in (0, num - 1):
+            e = end * _NR * LANES + lane
+            if sc[e + _LT * LANES] == 0 and sc[e + (_LT + 1) * LANES] == 0 and sc[e + (_LT + 2) * LANES] == 0:
+                if not _lane_chord(sc, lane, end, num, tol[lane]):
+                    return LANE_HANDED_OVER
+    if want_frames:
+        seed_tol = consts[SEED_TOL]
+        unit_tol2 = consts[UNIT_TOL2]
+        cos_max_turn = consts[COS_MAX_TURN]
+        flag = tol[2 * LANES :]
+        for lane in range(LANES):
+            c = c0 + lane
+            nx, ny, nz = seed_normal(
+                sc[_LT * LANES + lane],
+                sc[(_LT + 1) * LANES + lane],
+                sc[(_LT + 2) * LANES + lane],
+                reference[c, 0],
+                reference[c, 1],
+                reference[c, 2],
+                root_normals[c, 0],
+                root_normals[c, 1],
+                root_normals[c, 2],
+                one,
+                seed_tol,
+            )
+            sc[_LN * LANES + lane] = nx
+            sc[(_LN + 1) * LANES + lane] = ny
+            sc[(_LN + 2) * LANES + lane] = nz
+        # the serial chain, across lanes: sample i's normal from sample i - 1's (row a to row b)
+        for i in range(1, num):
+            a = sc[(i - 1) * _NR * LANES :]
+            refused = False
+            for lane in range(LANES):
+                f, d00, d01, d02, d10, d11, d12, d20, d21, d22 = _dr_matrix(
+                    a[_LT * LANES + lane],
+                    a[(_LT + 1) * LANES + lane],
+                    a[(_LT + 2) * LANES + lane],
+                    a[(_NR + _LT) * LANES + lane],
+                    a[(_NR + _LT + 1) * LANES + lane],
+                    a[(_NR + _LT + 2) * LANES + lane],
+                    a[(_NR + _LP) * LANES + lane] - a[_LP * LANES + lane],
+                    a[(_NR + _LP + 1) * LANES + lane] - a[(_LP + 1) * LANES + lane],
+                    a[(_NR + _LP + 2) * LANES + lane] - a[(_LP + 2) * LANES + lane],
+                    tol[lane],
+                    one,
+                    half,
+                    cos_max_turn,
+                )
+                nx = a[_LN * LANES + lane]
+                ny = a[(_LN + 1) * LANES + lane]
+                nz = a[(_LN + 2) * LANES + lane]
+                # N + D N, accumulated onto N (three multiply-adds deep), as _fast_curve
+                a[(_NR + _LN) * LANES + lane] = d00 * nx + (d01 * ny + (d02 * nz + nx))
+                a[(_NR + _LN + 1) * LANES + lane] = d10 * nx + (d11 * ny + (d12 * nz + ny))
+                a[(_NR + _LN + 2) * LANES + lane] = d20 * nx + (d21 * ny + (d22 * nz + nz))
+                flag[lane] = f
+                refused |= f != 0
+            renorm = i % RENORM_EVERY == 0 or i == num - 1
+            if refused or renorm:
+                for lane in range(LANES):
+                    ux = a[(_NR + _LT) * LANES + lane]
+                    uy = a[(_NR + _LT + 1) * LANES + lane]
+                    uz = a[(_NR + _LT + 2) * LANES + lane]
+                    if flag[lane] != 0:
+                        # a step the double reflection does not handle: as the general path
+                        nx, ny, nz = carry_normal(
+                            a[_LT * LANES + lane],
+                            a[(_LT + 1) * LANES + lane],
+                            a[(_LT + 2) * LANES + lane],
+                            ux,
+                            uy,
+                            uz,
+                            a[(_NR + _LP) * LANES + lane] - a[_LP * LANES + lane],
+                            a[(_NR + _LP + 1) * LANES + lane] - a[(_LP + 1) * LANES + lane],
+                            a[(_NR + _LP + 2) * LANES + lane] - a[(_LP + 2) * LANES + lane],
+                            a[_LN * LANES + lane],
+                            a[(_LN + 1) * LANES + lane],
+                            a[(_LN + 2) * LANES + lane],
+                            tol[lane],
+                            one,
+                            half,
+                            unit_tol2,
+                            cos_max_turn,
+                            seed_tol,
+                        )
+                    else:
+                        nx = a[(_NR + _LN) * LANES + lane]
+                        ny = a[(_NR + _LN + 1) * LANES + lane]
+                        nz = a[(_NR + _LN + 2) * LANES + lane]
+                    if renorm:
+                        nx, ny, nz = _unit_normal(ux, uy, uz, nx, ny, nz, one, seed_tol)
+                    a[(_NR + _LN) * LANES + lane] = nx
+                    a[(_NR + _LN + 1) * LANES + lane] = ny
+                    a[(_NR + _LN + 2) * LANES + lane] = nz
+    # the outputs, curve by curve, points moved back to world space
+    for lane in range(LANES):
+        c = c0 + lane
+        p0 = offsets[c]
+        ox = points[p0, 0]
+        oy = points[p0, 1]
+        oz = points[p0, 2]
+        o0 = out_offsets[c]
+        op = out_points[o0 : o0 + num]
+        ot = out_tangents[o0 : o0 + num]
+        on = out_normals[o0 : o0 + num]
+        ob = out_binormals[o0 : o0 + num]
+        for i in range(num):
+            r = sc[i * _NR * LANES + lane :]
+            op[i, 0] = r[_LP * LANES] + ox
+            op[i, 1] = r[(_LP + 1) * LANES] + oy
+            op[i, 2] = r[(_LP + 2) * LANES] + oz
+            tx = r[_LT * LANES]
+            ty = r[(_LT + 1) * LANES]
+            tz = r[(_LT + 2) * LANES]
+            ot[i, 0] = tx
+            ot[i, 1] = ty
+            ot[i, 2] = tz
+            if want_frames:
+                nx = r[_LN * LANES]
+                ny = r[(_LN + 1) * LANES]
+                nz = r[(_LN + 2) * LANES]
+                on[i, 0] = nx
+                on[i, 1] = ny
+                on[i, 2] = nz
+                ob[i, 0] = ty * nz - tz * ny
+                ob[i, 1] = tz * nx - tx * nz
+                ob[i, 2] = tx * ny - ty * nx
+        _exact_tip(points, p0, last, o0 + num - 1, eb, lead, spans, out_points)
+    return LANE_DONE
+
+
 @njit(cache=True, _nrt=False, fastmath=FASTMATH, error_model="numpy", inline="always")
 def curve_tolerances(points, p0, n, consts):
     """(pos_tol, pos_tol^2, deriv_tol^2) of the curve of n control points from p0, in the compute
@@ -728,7 +1041,37 @@ def tessellate_kernel(
     out_* (S_total,3) in the compute dtype (normals/binormals may be (0,3) without frames).
     """
     for blk in prange(len(block_starts) - 1):
-        for c in range(block_starts[blk], block_starts[blk + 1]):
+        c = block_starts[blk]
+        stop = block_starts[blk + 1]
+        alone = c  # curves before this one go one at a time
+        while c < stop:
+            if fast and c >= alone and c + LANES <= stop:
+                done = _lane_batch(
+                    c,
+                    points,
+                    offsets,
+                    basis,
+                    out_offsets,
+                    weights,
+                    dweights,
+                    k,
+                    pin_ends,
+                    linear_as_bspline,
+                    reference,
+                    root_normals,
+                    consts,
+                    want_frames,
+                    scratch[get_thread_id()],
+                    out_points,
+                    out_tangents,
+                    out_normals,
+                    out_binormals,
+                )
+                if done == LANE_DONE:
+                    c += LANES
+                    continue
+                if done == LANE_HANDED_OVER:
+                    alone = c + LANES
             _tessellate_curve(
                 c,
                 points,
@@ -752,3 +1095,4 @@ def tessellate_kernel(
                 out_normals,
                 out_binormals,
             )
+            c += 1
