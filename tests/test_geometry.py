@@ -780,6 +780,10 @@ def test_lane_batches_match_the_general_path(monkeypatch, dtype, basis, k):
         assert done[1] == _tess.LANE_HANDED_OVER
     ref = np.array([0.0, 0.0, 1.0])
     fast = geo.tessellate(curves, k, dtype=dtype, root_reference=ref)
+    if k == 1:  # the corner's step turns past the double reflection's limit (45 degrees)
+        kink = fast.tangents[fast.offsets[3 * lanes - 1] : fast.offsets[3 * lanes]].astype(np.float64)
+        turn = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", kink[1:], kink[:-1]), -1, 1)))
+        assert turn.max() > 46, turn.max()
     monkeypatch.setattr(geo, "_FAST_PATH", False)
     general = geo.tessellate(curves, k, dtype=dtype, root_reference=ref)
     eps = float(np.finfo(dtype).eps)
