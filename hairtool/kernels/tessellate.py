@@ -2,7 +2,10 @@
 
 Per curve (in parallel over curves, blocks balanced by output samples) and while its samples
 are in L1: (A) points and derivatives span by span, (B) the chord fallback where a derivative
-vanishes, (C) the frames, moving the points back to world space on the way.
+vanishes, (C) the frames, moving the points back to world space on the way.  Three paths compute
+this: :func:`_lane_batch` for LANES consecutive curves of one layout at once (every loop across the
+curves), :func:`_fast_curve` for one smooth curve (loops across its spans), and the general path,
+sample by sample, for whatever the other two hand over.
 
 Every basis is evaluated the same way: span s of a curve reads four consecutive entries
 ``Q[s*vstep : s*vstep + 4]`` of its (virtually) expanded control points and takes weighted sums
