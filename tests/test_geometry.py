@@ -303,23 +303,31 @@ def test_tessellate_matches_twin(basis, pin_ends, linear_as):
 
 @pytest.mark.parametrize("basis", list(Basis))
 @pytest.mark.parametrize("pin_ends", [True, False])
-def test_tessellate_in_lane_batches_matches_twin(basis, pin_ends):
-    """Every hard case LANES times in a row (moved and turned per copy), so that the lane path gets
-    each one as a whole batch of one layout: it takes it or hands it over, and either way the result
-    is the twin's."""
+@pytest.mark.parametrize("linear_as", ["bspline", "linear"])
+def test_tessellate_in_lane_batches_matches_twin(basis, pin_ends, linear_as):
+    """Every hard case LANES times in a row (the first copy as it is, the others moved and turned),
+    so that the lane path gets each one as a whole batch of one layout: it takes it or hands it over,
+    and either way the result is the twin's, with frames or without."""
     rng = np.random.default_rng(int(basis) * 10 + pin_ends + 5)
     hard = _hard_curves(rng)
     curves = []
     for pts in hard:
-        for _ in range(_tess.LANES):
+        curves.append(pts)
+        for _ in range(_tess.LANES - 1):
             q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
             curves.append(pts @ q + rng.normal(scale=10, size=3))
     fallback = np.array([0.3, 0.4, 0.5])
-    tess = geo.tessellate(
-        _curves(curves, basis), 3, pin_ends=pin_ends, fallback_tangent=fallback, dtype=np.float64
-    )
+    cv = _curves(curves, basis)
+    # the smooth ones (two points, three, the helices, the random walk) are taken whole
+    done = _lane_batches(cv, 3, np.float64, pin_ends, linear_as)
+    assert (done[[2, 3, 9, 10, 12]] == _tess.LANE_DONE).all(), done
+    kw = dict(pin_ends=pin_ends, linear_as=linear_as, fallback_tangent=fallback, dtype=np.float64)
+    tess = geo.tessellate(cv, 3, **kw)
+    plain = geo.tessellate(cv, 3, frames=False, **kw)
+    np.testing.assert_array_equal(plain.points, tess.points)
+    np.testing.assert_array_equal(plain.tangents, tess.tangents)
     for c, pts in enumerate(curves):
-        x, tan = twin_evaluate(pts, basis, 3, pin_ends, True, fallback)
+        x, tan = twin_evaluate(pts, basis, 3, pin_ends, linear_as == "bspline", fallback)
         sl = slice(tess.offsets[c], tess.offsets[c + 1])
         scale = max(1.0, _extent(pts), float(np.abs(pts).max(initial=0.0)))
         np.testing.assert_allclose(tess.points[sl], x, atol=1e-12 * scale, err_msg=f"curve {c}")
@@ -722,18 +730,31 @@ def test_fast_path_takes_smooth_curves_and_leaves_the_hard_ones(k):
 
 
 @njit
-def _lane_batches(points, offsets, basis, out_offsets, weights, dweights, k, consts, scratch):
-    """What the lane path does with each whole batch of LANES curves (it writes into throwaway arrays)."""
+def _lane_batches_kernel(
+    points, offsets, basis, out_offsets, weights, dweights, k, pin_ends, lin, consts, scratch
+):
     num = (len(offsets) - 1) // _tess.LANES
     zero = np.zeros((len(offsets) - 1, 3), points.dtype)
     out = np.zeros((out_offsets[-1], 3), points.dtype)
     done = np.zeros(num, np.int64)
     for b in range(num):
         done[b] = _tess._lane_batch(
-            b * _tess.LANES, points, offsets, basis, out_offsets, weights, dweights, k, True, True, zero,
-            zero, consts, True, scratch[0], out, out, out, out,
+            b * _tess.LANES, points, offsets, basis, out_offsets, weights, dweights, k, pin_ends, lin,
+            zero, zero, consts, True, scratch[0], out, out, out, out,
         )  # fmt: skip
     return done
+
+
+def _lane_batches(curves, k, dtype, pin_ends=True, linear_as="bspline"):
+    """What the lane path does with each whole batch of LANES curves (it writes into throwaway arrays)."""
+    dt = np.dtype(dtype)
+    points, _, offsets, b = geo._check_curves(curves, dt)
+    counts = geo.sample_counts(curves, k, pin_ends=pin_ends, linear_as=linear_as)
+    w, d = geo.basis_tables(k, dt)
+    return _lane_batches_kernel(
+        points, offsets, b, geo.offsets_from_counts(counts), w, d, k, pin_ends, linear_as == "bspline",
+        geo._consts(dt), _tess.make_scratch(dt),
+    )  # fmt: skip
 
 
 def _kinked(rng, n):
@@ -751,9 +772,10 @@ def _kinked(rng, n):
 @pytest.mark.parametrize("k", [1, 4])
 def test_lane_batches_match_the_general_path(monkeypatch, dtype, basis, k):
     """Batches of LANES curves of one layout go through the lane path: a smooth batch is taken, one
-    with a curve whose derivative vanishes inside is handed over whole, one with a corner the double
-    reflection refuses is taken with that lane carried by carry_normal, and curves in a different
-    layout or left over after the last whole batch go one by one. All agree with the general path."""
+    with a curve whose derivative vanishes inside is handed over whole, one with a corner (which the
+    double reflection refuses at k = 1) is taken with that lane carried by carry_normal, and curves
+    in a different layout or left over after the last whole batch go one by one. All agree with the
+    general path."""
     lanes = _tess.LANES
     rng = np.random.default_rng(int(basis) * 10 + k + 100)
     n = 10
@@ -769,12 +791,7 @@ def test_lane_batches_match_the_general_path(monkeypatch, dtype, basis, k):
     ]
     curves = [c for b in batches for c in b] + smooth[4 * lanes : 4 * lanes + 5]
     curves = _curves(curves, basis)
-    points, _, offsets, b = geo._check_curves(curves, np.dtype(dtype))
-    out_offsets = geo.offsets_from_counts(geo.sample_counts(curves, k))
-    w, d = geo.basis_tables(k, dtype)
-    done = _lane_batches(
-        points, offsets, b, out_offsets, w, d, k, geo._consts(np.dtype(dtype)), _tess.make_scratch(dtype)
-    )
+    done = _lane_batches(curves, k, dtype)
     assert done[0] == _tess.LANE_DONE and done[2] == _tess.LANE_DONE and done[3] == _tess.LANE_NO, done
     if basis in (Basis.BSPLINE, Basis.LINEAR):  # (linear curves are B-spline control polygons here)
         assert done[1] == _tess.LANE_HANDED_OVER

@@ -3,8 +3,8 @@
 Families: random walks, helices of tiny and huge radius, 180-degree hairpins (exact and nearly),
 duplicated consecutive points, collinear points that double back, strands along the reference
 axis, and curves of 0..3 control points; each optionally moved by 1e5 and scaled by 1e-4, with every
-basis and both ``pin_ends``; half the lists repeat each curve LANES times (turned), so that the
-tessellation kernel's lane path sees whole batches of every family.
+basis and both ``pin_ends``; half the lists repeat each curve LANES times (all but the first copy
+turned), so that the tessellation kernel's lane path sees whole batches of every family.
 Asserted bounds (float32; float64 is far tighter):
 
 * no NaN or inf anywhere;
@@ -81,7 +81,8 @@ def hard_curves(draw) -> tuple[Curves, list[np.ndarray]]:
         rng = np.random.default_rng(draw(st.integers(0, 2**31 - 1)))
         copies = []
         for pts in curves:
-            for _ in range(_tess.LANES):
+            copies.append(pts.reshape(-1, 3))  # as it is: the "axis" family stays along the reference
+            for _ in range(_tess.LANES - 1):
                 q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
                 copies.append(pts.reshape(-1, 3) @ q)
         curves = copies

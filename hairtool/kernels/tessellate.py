@@ -1040,7 +1040,7 @@ def tessellate_kernel(
     weights (4, k+1, 4) and dweights (4, k+1, 3) in the compute dtype; fallback, reference and
     root_normals (C,3) (zero rows of reference/root_normals: absent); consts (NUM_CONSTS,);
     ``fast``: use :func:`_fast_curve` where it applies (False: every curve sample by sample, as the
-    tests compare); scratch from :func:`make_scratch` (threads, SCRATCH_ROWS * ROW + pad), compute dtype;
+    tests compare); scratch from :func:`make_scratch` (a row per thread), compute dtype;
     out_* (S_total,3) in the compute dtype (normals/binormals may be (0,3) without frames).
     """
     for blk in prange(len(block_starts) - 1):
