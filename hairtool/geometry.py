@@ -305,12 +305,16 @@ def _threads_for(work: int) -> Iterator[None]:
 
 
 def _blocks(out_offsets: np.ndarray, per_block: int = _BLOCK_SAMPLES) -> np.ndarray:
-    """(B+1,) curve index bounds of parallel blocks holding about ``per_block`` output samples each."""
+    """(B+1,) curve index bounds of parallel blocks holding about ``per_block`` output samples each.
+    Where blocks hold many curves, their inner bounds fall on multiples of the kernel's LANES, so that
+    no lane batch is cut in two."""
     num_curves = len(out_offsets) - 1
     total = int(out_offsets[-1])
     nblocks = max(1, min(num_curves, -(-total // per_block), 64 * get_num_threads() * 16))
     targets = (np.arange(1, nblocks) * (total / nblocks)).astype(np.int64)
     inner = np.searchsorted(out_offsets[1:], targets, side="left") + 1
+    if num_curves >= 4 * _tess.LANES * nblocks:  # (where blocks hold few curves, keep them all)
+        inner = inner // _tess.LANES * _tess.LANES
     bounds = np.concatenate([[0], inner, [num_curves]]).astype(np.int64)
     return np.unique(bounds)
 

@@ -812,6 +812,15 @@ def test_lane_batches_match_the_general_path(monkeypatch, dtype, basis, k):
     np.testing.assert_allclose(fast.binormals, general.binormals, rtol=0, atol=tol)
 
 
+def test_parallel_blocks_keep_lane_batches_whole():
+    many = geo._blocks(geo.offsets_from_counts(np.full(10_000, 69)))
+    assert many[0] == 0 and many[-1] == 10_000 and (np.diff(many) > 0).all() and len(many) > 3
+    assert (many[1:-1] % _tess.LANES == 0).all(), many
+    # long curves, few per block: every block kept (parallelism first; they are too long for lanes)
+    few = geo._blocks(geo.offsets_from_counts(np.full(40, 5000)))
+    assert len(few) - 1 == -(-40 * 5000 // geo._BLOCK_SAMPLES), few
+
+
 #: Largest normal/binormal difference between the two paths (measured: 8.9e-7 and 1.2e-15).
 FRAME_TOL = {"float32": 2e-6, "float64": 1e-13}
 
