@@ -16,7 +16,8 @@ tables (copied into docs/geometry.md with the machine they ran on):
    hard cases and the real grooms.
 3. Throughput: 100k curves x 16 control points, k = 4, with tangents and frames: warm (fresh output
    arrays, and reusing them with ``out=``), and the first call in a fresh process (JIT compile with
-   an empty numba cache, and with the cache filled).
+   an empty numba cache, and with the cache filled); and, for the machine's state at that moment, the
+   time to only store as many bytes (no computing), into fresh arrays and into reused ones.
 
 Grooms: a synthetic curly groom made here with numpy; ``sample_assets/sample_groom.usda`` when it
 exists (read with hairtool.usd); the Sintel guides ``../shared/assets/sintel_lite/sintel_lite.usdc``
@@ -286,6 +287,20 @@ print(t1 - t0, t2 - t1)
 """
 
 
+@njit(cache=True, parallel=True)
+def store_only(a, b, c, d):
+    """The memory floor: store what the tessellation stores (four (S, 3) float32 arrays), computing nothing."""
+    n = a.shape[0]
+    for blk in prange(64):
+        for i in range(blk * n // 64, (blk + 1) * n // 64):
+            x = np.float32(i)
+            for j in range(3):
+                a[i, j] = x
+                b[i, j] = x
+                c[i, j] = x
+                d[i, j] = x
+
+
 def throughput_table(num_curves: int, repeat: int) -> str:
     rng = np.random.default_rng(0)
     n = 16
@@ -317,12 +332,31 @@ def throughput_table(num_curves: int, repeat: int) -> str:
         geo.tessellate(cv, 4, out=reuse_buf)
         reused.append(time.perf_counter() - t0)
     points_only = _time(lambda: geo.evaluate(cv, 4), repeat)
+    mb = f"{samples * 48 / 1e6:.0f} MB"
+    # the machine's memory floor at this moment (on this shared VM it moves by 2x between hours)
+    floor = [np.empty((samples, 3), np.float32) for _ in range(4)]
+    store_only(*floor)
+    floor_reused = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        store_only(*floor)
+        floor_reused.append(time.perf_counter() - t0)
+    del floor
+    floor_fresh = []
+    for _ in range(repeat):
+        floor = [np.empty((samples, 3), np.float32) for _ in range(4)]
+        t0 = time.perf_counter()
+        store_only(*floor)
+        floor_fresh.append(time.perf_counter() - t0)
+        del floor
     for label, seconds in (
         ("warm, fresh outputs, best", min(fresh)),
         ("warm, fresh outputs, median", statistics.median(fresh)),
         ("warm, reused outputs (`out=`), best", min(reused)),
         ("warm, reused outputs (`out=`), median", statistics.median(reused)),
         ("warm, points + tangents only (`evaluate`), best", points_only),
+        (f"floor: only storing the same {mb} into fresh arrays, median", statistics.median(floor_fresh)),
+        (f"floor: only storing the same {mb} into reused arrays, median", statistics.median(floor_reused)),
     ):
         rows.append(f"| {label} | {seconds * 1e3:.1f} ms | {samples / seconds / 1e6:.1f} |")
     # first call in a fresh process: empty numba cache (compiles), then the cache it filled
