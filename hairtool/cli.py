@@ -569,5 +569,30 @@ def inspect(
     return _Report(), EXIT_OK
 
 
+@main.command()
+@_common
+def warmup(stages, as_json, quiet):
+    """Compile (or load) the numba kernels that bake and preview use, once: bakes and previews a small
+    generated groom. Run it where a farm image or environment is built, so that jobs start warm
+    (numba uses its cache on machines with the same CPU: README, Running on a farm)."""
+    from hairtool.warmup import warmup as run_warmup
+
+    with stages.stage("warmup", "compiling or loading the kernels (minutes the first time)"):
+        report = run_warmup()
+    if not (quiet or as_json):
+        for j in report["jobs"]:
+            _out.print(
+                f"{j['job']}: {j['seconds']:.1f} s, {j['compiled']} kernels compiled, {j['loaded']} loaded",
+                markup=False,
+            )
+        _out.print(f"kernel cache: {', '.join(report['cache'])}", markup=False)
+
+    class _Report:
+        def to_json(self):
+            return {"command": "warmup", "ok": True, **report}
+
+    return _Report(), EXIT_OK
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()
