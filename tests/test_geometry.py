@@ -729,6 +729,24 @@ def test_fast_path_takes_smooth_curves_and_leaves_the_hard_ones(k):
             assert taken[len(smooth) + 2 : len(smooth) + 4].all()  # two and three points are smooth
 
 
+#: Largest normal/binormal difference between the two paths (measured: 8.9e-7 and 1.2e-15).
+FRAME_TOL = {"float32": 2e-6, "float64": 1e-13}
+
+
+def _assert_matches_general_path(monkeypatch, fast, curves, k, dtype, ref):
+    """``fast`` (the kernel with its fast paths) is the general path's tessellation to rounding: the
+    same samples, and frames from the same double reflections carried as N + D N."""
+    monkeypatch.setattr(geo, "_FAST_PATH", False)
+    general = geo.tessellate(curves, k, dtype=dtype, root_reference=ref)
+    eps = float(np.finfo(dtype).eps)
+    scale = max(1.0, float(np.abs(curves.points).max()))
+    np.testing.assert_allclose(fast.points, general.points, rtol=0, atol=64 * eps * scale)
+    np.testing.assert_allclose(fast.tangents, general.tangents, rtol=0, atol=64 * eps)
+    tol = FRAME_TOL[np.dtype(dtype).name]
+    np.testing.assert_allclose(fast.normals, general.normals, rtol=0, atol=tol)
+    np.testing.assert_allclose(fast.binormals, general.binormals, rtol=0, atol=tol)
+
+
 @njit
 def _lane_batches_kernel(
     points, offsets, basis, out_offsets, weights, dweights, k, pin_ends, lin, consts, scratch
@@ -801,15 +819,7 @@ def test_lane_batches_match_the_general_path(monkeypatch, dtype, basis, k):
         kink = fast.tangents[fast.offsets[3 * lanes - 1] : fast.offsets[3 * lanes]].astype(np.float64)
         turn = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", kink[1:], kink[:-1]), -1, 1)))
         assert turn.max() > 46, turn.max()
-    monkeypatch.setattr(geo, "_FAST_PATH", False)
-    general = geo.tessellate(curves, k, dtype=dtype, root_reference=ref)
-    eps = float(np.finfo(dtype).eps)
-    scale = max(1.0, float(np.abs(curves.points).max()))
-    np.testing.assert_allclose(fast.points, general.points, rtol=0, atol=64 * eps * scale)
-    np.testing.assert_allclose(fast.tangents, general.tangents, rtol=0, atol=64 * eps)
-    tol = FRAME_TOL[np.dtype(dtype).name]
-    np.testing.assert_allclose(fast.normals, general.normals, rtol=0, atol=tol)
-    np.testing.assert_allclose(fast.binormals, general.binormals, rtol=0, atol=tol)
+    _assert_matches_general_path(monkeypatch, fast, curves, k, dtype, ref)
 
 
 def test_parallel_blocks_keep_lane_batches_whole():
@@ -819,10 +829,6 @@ def test_parallel_blocks_keep_lane_batches_whole():
     # long curves, few per block: every block kept (parallelism first; they are too long for lanes)
     few = geo._blocks(geo.offsets_from_counts(np.full(40, 5000)))
     assert len(few) - 1 == -(-40 * 5000 // geo._BLOCK_SAMPLES), few
-
-
-#: Largest normal/binormal difference between the two paths (measured: 8.9e-7 and 1.2e-15).
-FRAME_TOL = {"float32": 2e-6, "float64": 1e-13}
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
@@ -835,13 +841,4 @@ def test_fast_path_matches_general_path(monkeypatch, dtype, basis, k):
     curves = _curves(_smooth_curves(rng, 30) + _hard_curves(rng), basis)
     ref = np.array([0.0, 0.0, 1.0])
     fast = geo.tessellate(curves, k, dtype=dtype, root_reference=ref)
-    monkeypatch.setattr(geo, "_FAST_PATH", False)
-    general = geo.tessellate(curves, k, dtype=dtype, root_reference=ref)
-    eps = float(np.finfo(dtype).eps)
-    scale = max(1.0, float(np.abs(curves.points).max()))
-    np.testing.assert_allclose(fast.points, general.points, rtol=0, atol=64 * eps * scale)
-    np.testing.assert_allclose(fast.tangents, general.tangents, rtol=0, atol=64 * eps)
-    # frames: the same double reflections, carried as N + D N (rounding differs)
-    tol = FRAME_TOL[np.dtype(dtype).name]
-    np.testing.assert_allclose(fast.normals, general.normals, rtol=0, atol=tol)
-    np.testing.assert_allclose(fast.binormals, general.binormals, rtol=0, atol=tol)
+    _assert_matches_general_path(monkeypatch, fast, curves, k, dtype, ref)
