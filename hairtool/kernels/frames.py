@@ -14,7 +14,13 @@ a step whose tangent reverses exactly keeps N.  Double reflection needs all of:
   known without N: both maps take T_i to T_i+1, so they differ by a rotation about T_i of angle psi
   with cos(phi/2) = cos(theta/2) cos(psi/2), and the double reflection's own angle phi satisfies
   cos(phi/2) = |v.w| / (|v||w|) (w the second mirror's normal).  Hence psi <= theta exactly when
-  (v.w)^2 >= |v|^2 |w|^2 ((1 + cos theta) / 2)^2.
+  (v.w)^2 >= |v|^2 |w|^2 ((1 + cos theta) / 2)^2.  Its two sides differ by a relative theta^2 / 4
+  only, below float32's epsilon for theta < ~5e-4, so it is evaluated in the equivalent form
+  (v.s)^2 |n|^2 >= 4 (v.n)^2 ((1 + cos theta) / 2)^2, with s = T_i + T_i+1 and n = T_i x T_i+1:
+  writing v = a s/|s| + b e/|e| + c n/|n| (e = T_i+1 - T_i), the first form reduces to
+  2|a| >= |c||s|, and so does this one, whose terms are all as small as they are and cancel nowhere.
+  (Found by the hypothesis families: a float32 strand near 1e5 whose nearly straight step had a
+  chord 60 degrees off s was carried with a twist of 2.8e-4 rad against a turn of 1.5e-4.)
 
 So between consecutive samples the normal turns by at most twice the tangent's turning angle
 (once where the minimal rotation is used), and never reverses where the tangent does not.  On a
@@ -128,7 +134,18 @@ def double_reflection_guard(tx, ty, tz, ux, uy, uz, vx, vy, vz, pos_tol2, one, h
     dd = two * c1 * (one - ct) + four * vt * vu
     vw = vt + vu
     lim = half * (one + ct)
-    ok = (c1 > pos_tol2) & (ct >= cos_max_turn) & (vw * vw >= quarter * c1) & (vw * vw >= dd * lim * lim)
+    # the twist test without cancellation (module doc): n = T x U
+    nx = ty * uz - tz * uy
+    ny = tz * ux - tx * uz
+    nz = tx * uy - ty * ux
+    vn = vx * nx + vy * ny + vz * nz
+    n2 = nx * nx + ny * ny + nz * nz
+    ok = (
+        (c1 > pos_tol2)
+        & (ct >= cos_max_turn)
+        & (vw * vw >= quarter * c1)
+        & (vw * vw * n2 >= four * vn * vn * lim * lim)
+    )
     return ok, c1, vt, vu, dd
 
 

@@ -41,6 +41,10 @@ from hairtool.kernels.frames import (
 )
 from hairtool.kernels.scratch import thread_rows
 
+# numba's cache keys each kernel on its own file only, not on the helpers it inlines from frames.py:
+# change this stamp whenever those helpers change, or a stale cached kernel keeps the old frames.
+# Stamp: double reflection's twist guard without cancellation.
+
 #: Basis codes as in :class:`hairtool.curves.Basis` (kernels cannot import the enum).
 LINEAR = 0
 BSPLINE = 1
