@@ -192,7 +192,7 @@ def kernel_cache_stats() -> dict:
 
 
 def kernel_cache_dirs() -> list[str]:
-    """Where numba keeps the kernels' cache (one folder, unless NUMBA_CACHE_DIR splits nothing)."""
+    """The folders numba keeps the kernels' cache in (beside the modules, or under NUMBA_CACHE_DIR)."""
     dirs = set()
     for d in _dispatchers():
         path = d.stats.cache_path

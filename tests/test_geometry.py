@@ -274,6 +274,21 @@ def _hard_curves(rng: np.random.Generator) -> list[np.ndarray]:
 # tessellation
 
 
+def _assert_matches_twin(tess, curves, basis, pin_ends, linear_as, fallback, far=False):
+    """Each curve of a float64 tessellation at k = 3 is the numpy twin's: points (to 1e-12 of the
+    curve's extent, or with ``far`` of its coordinates' size too), tangents and frames."""
+    for c, pts in enumerate(curves):
+        x, tan = twin_evaluate(pts, basis, 3, pin_ends, linear_as == "bspline", fallback)
+        sl = slice(tess.offsets[c], tess.offsets[c + 1])
+        scale = max(1.0, _extent(pts), float(np.abs(pts).max(initial=0.0)) if far else 0.0)
+        np.testing.assert_allclose(tess.points[sl], x, atol=1e-12 * scale, err_msg=f"curve {c}")
+        np.testing.assert_allclose(tess.tangents[sl], tan, atol=1e-9, err_msg=f"curve {c}")
+        pos_tol = geo.POS_TOL_EPS * np.finfo(np.float64).eps * _extent(pts)
+        nn, bb = twin_frames(x, tan, pos_tol)
+        np.testing.assert_allclose(tess.normals[sl], nn, atol=1e-7, err_msg=f"curve {c}")
+        np.testing.assert_allclose(tess.binormals[sl], bb, atol=1e-7, err_msg=f"curve {c}")
+
+
 @pytest.mark.parametrize("basis", list(Basis))
 @pytest.mark.parametrize("pin_ends", [True, False])
 @pytest.mark.parametrize("linear_as", ["bspline", "linear"])
@@ -289,16 +304,7 @@ def test_tessellate_matches_twin(basis, pin_ends, linear_as):
         fallback_tangent=fallback,
         dtype=np.float64,
     )
-    for c, pts in enumerate(curves):
-        x, tan = twin_evaluate(pts, basis, 3, pin_ends, linear_as == "bspline", fallback)
-        sl = slice(tess.offsets[c], tess.offsets[c + 1])
-        scale = max(1.0, _extent(pts))
-        np.testing.assert_allclose(tess.points[sl], x, atol=1e-12 * scale, err_msg=f"curve {c}")
-        np.testing.assert_allclose(tess.tangents[sl], tan, atol=1e-9, err_msg=f"curve {c}")
-        pos_tol = geo.POS_TOL_EPS * np.finfo(np.float64).eps * _extent(pts)
-        nn, bb = twin_frames(x, tan, pos_tol)
-        np.testing.assert_allclose(tess.normals[sl], nn, atol=1e-7, err_msg=f"curve {c}")
-        np.testing.assert_allclose(tess.binormals[sl], bb, atol=1e-7, err_msg=f"curve {c}")
+    _assert_matches_twin(tess, curves, basis, pin_ends, linear_as, fallback)
 
 
 @pytest.mark.parametrize("basis", list(Basis))
@@ -326,16 +332,7 @@ def test_tessellate_in_lane_batches_matches_twin(basis, pin_ends, linear_as):
     plain = geo.tessellate(cv, 3, frames=False, **kw)
     np.testing.assert_array_equal(plain.points, tess.points)
     np.testing.assert_array_equal(plain.tangents, tess.tangents)
-    for c, pts in enumerate(curves):
-        x, tan = twin_evaluate(pts, basis, 3, pin_ends, linear_as == "bspline", fallback)
-        sl = slice(tess.offsets[c], tess.offsets[c + 1])
-        scale = max(1.0, _extent(pts), float(np.abs(pts).max(initial=0.0)))
-        np.testing.assert_allclose(tess.points[sl], x, atol=1e-12 * scale, err_msg=f"curve {c}")
-        np.testing.assert_allclose(tess.tangents[sl], tan, atol=1e-9, err_msg=f"curve {c}")
-        pos_tol = geo.POS_TOL_EPS * np.finfo(np.float64).eps * _extent(pts)
-        nn, bb = twin_frames(x, tan, pos_tol)
-        np.testing.assert_allclose(tess.normals[sl], nn, atol=1e-7, err_msg=f"curve {c}")
-        np.testing.assert_allclose(tess.binormals[sl], bb, atol=1e-7, err_msg=f"curve {c}")
+    _assert_matches_twin(tess, curves, basis, pin_ends, linear_as, fallback, far=True)
 
 
 @pytest.mark.parametrize("pin_ends", [True, False])
