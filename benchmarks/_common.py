@@ -65,6 +65,15 @@ class StealMeter:
         return "CPU time stolen by the hypervisor during the run: " + ("n/a" if p is None else f"{p:.0f} %")
 
 
+def load_average() -> float | None:
+    """The 1-minute load average (runnable processes, averaged): on this 2-core machine, above 2 means
+    another job competed for the cores during the figure. None where the OS does not report it."""
+    try:
+        return os.getloadavg()[0]
+    except (AttributeError, OSError):
+        return None
+
+
 def table(header: list[str], rows: list[list]) -> str:
     out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for r in rows:

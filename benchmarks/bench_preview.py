@@ -2,9 +2,11 @@
 
 The scene: a head (a sphere of radius 10, 3968 triangles) with ``--hairs`` strands of ``--segments``
 linear segments (default 100k x 50 = 5M segments), about 25 scene units long, falling over it;
-1024 x 1024; one shadowed distant light. The reference configuration is the issue's: 16-tap PCF
-shadows evaluated per vertex, 2 x 2 samples per pixel (alpha to coverage: opaque hair). Every row
-after it changes one effect. Times are medians of ``--repeat`` warm runs (the machine is shared);
+1024 x 1024; one shadowed distant light. The reference configuration is the default preview of hair
+that authors no ``displayOpacity`` (USD's fallback 1: opaque, alpha to coverage) with the default
+settings: 16-tap PCF shadows evaluated per vertex, 2 x 2 samples per pixel. Every row after it
+changes one effect; "old default" is the default before issue 15 (``hair_opacity`` 0.7 where
+``displayOpacity`` is absent: translucent, k-buffer). Times are medians of ``--repeat`` warm runs (the machine is shared);
 the first-run row is the first call in a fresh process (numba cache load, or compile when the cache
 is cold).
 
@@ -16,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -70,7 +73,8 @@ def groom(hairs: int, segments: int, seed: int = 7, radius: float = 10.0):
     return pts.reshape(-1, 3).astype(np.float32), np.full(hairs, segments + 1, np.int32)
 
 
-def build_scene(hairs: int, segments: int, width: int, height: int, opacity: float = 1.0):
+def build_scene(hairs: int, segments: int, width: int, height: int, opacity: float | None = None):
+    """The benchmark scene; ``opacity`` None: no displayOpacity (the settings' default applies)."""
     from hairtool.curves import Basis, Curves
     from hairtool.preview.render import hair_prims
     from hairtool.preview.scene import Light, Mesh, PreviewScene, PreviewSettings, auto_camera
@@ -79,7 +83,8 @@ def build_scene(hairs: int, segments: int, width: int, height: int, opacity: flo
     taper = np.linspace(1.0, 0.3, segments + 1)
     widths = np.tile(0.008 * taper, hairs).astype(np.float32)  # 0.08 mm at the root, in cm
     curves = Curves(points=points, counts=counts, basis=np.full(hairs, Basis.LINEAR, np.int8), widths=widths)
-    hair = hair_prims([curves], PreviewSettings(hair_opacity=opacity), meters_per_unit=0.01)
+    settings = PreviewSettings() if opacity is None else PreviewSettings(hair_opacity=opacity)
+    hair = hair_prims([curves], settings, meters_per_unit=0.01)
     corners, normals = head_mesh()
     mesh = Mesh(corners=corners, normals=normals, colors=np.full_like(corners, 0.5))
     lo, hi = np.minimum(hair.bounds()[0], mesh.bounds()[0]), np.maximum(hair.bounds()[1], mesh.bounds()[1])
@@ -126,16 +131,22 @@ def main() -> None:
     from _common import StealMeter
     from numba import get_num_threads
 
+    from hairtool.preview.plan import plan_render
     from hairtool.preview.scene import PreviewSettings
 
     steal = StealMeter()
+    started = time.strftime("%Y-%m-%d %H:%M")
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     t0 = time.perf_counter()
     scene = build_scene(args.hairs, args.segments, args.size, args.size)
     build_seconds = time.perf_counter() - t0
     translucent = replace(scene, hair=replace(scene.hair, opacity=np.full_like(scene.hair.opacity, 0.6)))
-    ref = PreviewSettings(resolution=(args.size, args.size), samples=2, shadow_taps=16)
+    old_default = replace(scene, hair=replace(scene.hair, opacity=np.full_like(scene.hair.opacity, 0.7)))
+    ref = PreviewSettings(resolution=(args.size, args.size))  # the defaults: 2 x 2 samples, 16 taps
+    plan = plan_render(scene, ref)
+    assert plan.blending == "alpha_to_coverage" and not plan.translucent and not plan.has("vertex_shading")
     rows = [
-        ("reference: shadows 16 taps, 2x2 samples, alpha to coverage", scene, ref),
+        ("reference = default: shadows 16 taps, 2x2 samples, alpha to coverage", scene, ref),
         (
             "no shadows (light without shadow)",
             replace(scene, lights=(replace(scene.lights[0], shadow=False),)),
@@ -157,6 +168,11 @@ def main() -> None:
             replace(ref, samples=1),
         ),
         ("translucent hair: k-buffer k=4 + absorption, 2x2 samples", translucent, ref),
+        (
+            "old default (hair_opacity 0.7 where displayOpacity is absent): k-buffer + absorption, 2x2",
+            old_default,
+            ref,
+        ),
         ("no jitter (strand and pixel 0)", scene, replace(ref, jitter_strand=0.0, jitter_pixel=0.0)),
     ]
     only = {s.strip() for s in args.only.split(",") if s.strip()}
@@ -195,11 +211,15 @@ def main() -> None:
                     "first_run": first,
                     "build": build_seconds,
                     "steal_percent": steal.percent(),
+                    "started": started,
+                    "load_average": load,
+                    "cpus": os.cpu_count(),
                 }
             )
         )
         return
     hair = scene.hair
+    print(f"Started {started} on {os.cpu_count()} CPUs, load average {load:.1f} at the start")
     print(
         f"Scene: {hair.num_strands} strands, {hair.num_segments} segments, "
         f"{scene.mesh.num_triangles} triangles, "

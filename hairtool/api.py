@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hairtool.curves import Groom
-from hairtool.errors import InputError
+from hairtool.errors import InputError, UsageError
 from hairtool.progress import Stages
 from hairtool.validate import ERROR, WARNING, Finding
 
@@ -41,6 +41,13 @@ class Report:
     @property
     def errors(self) -> list[Finding]:
         return [f for f in self.findings if f.severity == ERROR]
+
+    @property
+    def total_seconds(self) -> float:
+        """The command's wall time (``timings["total"]``; else the top-level stages' sum)."""
+        if "total" in self.timings:
+            return self.timings["total"]
+        return sum(v for k, v in self.timings.items() if "." not in k)
 
     @property
     def warnings(self) -> list[Finding]:
@@ -113,7 +120,7 @@ def validate(
         findings = exc.issues
     report.findings = findings
     report.ok = not report.errors and not (strict and report.warnings)
-    report.timings = dict(stages.timings)
+    report.timings = stages.report_timings()
     return report
 
 
@@ -135,8 +142,10 @@ def convert(
     samples. Raises :class:`InputError` (nothing written) when validation fails.
     """
     from hairtool.usd import read_guide_points, write_groom
+    from hairtool.usd.output import check_output_path
 
     stages = stages or Stages(show=False)
+    _check_not_input(check_output_path(output), [path])
     report = Report("convert", os.fspath(path), output=os.fspath(output))
     groom, findings = load(
         path, guides, scalp, strict=strict, stages=stages, meters_per_unit=meters_per_unit, up_axis=up_axis
@@ -156,13 +165,8 @@ def convert(
             by_time = dict(zip(groom.time_codes, frames, strict=True))
     with stages.stage("write", f"writing {os.fspath(output)}"):
         report.written = write_groom(output, groom, points_by_time=by_time)
-    report.timings = dict(stages.timings)
+    report.timings = stages.report_timings()
     return report
-
-
-def _root_of(paths: Sequence[str]) -> str:
-    first = paths[0].strip("/").split("/")[0] if paths else "Groom"
-    return f"/{first}"
 
 
 def bake(
@@ -174,77 +178,96 @@ def bake(
     recipe_path: str | os.PathLike | None = None,
     overrides: dict | None = None,
     strict: bool = False,
+    flatten: bool = False,
     stages: Stages | None = None,
 ) -> Report:
-    """Read and validate a groom, bake it with a recipe, and write guides + scalp + bake data.
+    """Read and validate a groom, bake it with a recipe, and write a layer composed over it.
 
-    Writes ``output`` (USD) and, where the scalp has UVs, ``<output stem>_density.exr`` beside it
-    (hairs per scene unit², in UV space). Raises :class:`InputError` on invalid input or recipe.
+    ``output`` (USD) sublayers the input and adds hairtool's prim (``[output].prim``, default
+    ``<default prim>/hairtool``) holding the bake data and the final hair, plus ``over`` s adding
+    the density primvars to the scalp and ``purpose = "guide"`` to the guides; its companions (the
+    EXR maps where the scalp has UVs, chunked hair layers) go to ``OUT_data/<generation>/``, all
+    committed as one set (:mod:`hairtool.usd.output`). ``flatten``: one self-contained layer with
+    the same composed content. Raises :class:`UsageError` (nothing done) for an output path that
+    cannot be written or would replace input data, :class:`InputError` on invalid input or recipe.
     """
     from hairtool.bake import bake as run_bake
+    from hairtool.bake import recipe_images
     from hairtool.recipe import load_recipe, recipe_to_dict
-    from hairtool.usd import write_groom
-    from hairtool.usd.bake_io import write_bake
+    from hairtool.usd import compose
+    from hairtool.usd.output import OutputSet, check_output_path
+    from hairtool.usd.read import open_stage
 
     stages = stages or Stages(show=False)
+    out = check_output_path(output)
     report = Report("bake", os.fspath(path), output=os.fspath(output))
+    _check_not_input(out, [path])
     with stages.stage("recipe", "reading the recipe"):
         recipe = load_recipe(recipe_path, overrides or {})
+    source = open_stage(path)
+    compose.check_not_a_bake(source, os.fspath(path))
     groom, findings = load(path, guides, scalp, strict=strict, stages=stages)
     _describe(report, groom)
     report.findings = findings
     if groom.scalp is None:
         raise InputError(f"{os.fspath(path)}: has no scalp Mesh to grow children on (name one with --scalp)")
+    root = compose.hairtool_root(source, groom.guides.group_names, recipe.output.prim)
+    compose.check_free(source, os.fspath(path), root, "output.prim")
+    new_primvars = ("primvars:hairtool:density", "primvars:hairtool:combination")
+    compose.check_free_attributes(source, os.fspath(path), groom.scalp.mesh_names, new_primvars)
+    images = _read_images(recipe_images(recipe))
     with stages.stage("bake", f"baking {recipe.children.count or 'density-derived'} children"):
-        baked = run_bake(groom, recipe)
+        baked = run_bake(groom, recipe, images)
     for name, seconds in baked.timings.items():
         stages.timings[f"bake.{name}"] = seconds
+    report.findings += _empty_groups(os.fspath(path), groom, baked)
+    if strict:
+        from hairtool.validate import raise_on_errors
+
+        raise_on_errors(os.fspath(path), report.findings, strict=True)
     recorded = recipe_to_dict(recipe)
-    out = os.fspath(output)
-    density_map = ""
-    maps_written: list[str] = []
-    if groom.scalp.uvs is not None:
-        with stages.stage("maps", "writing the baked maps"):
-            stem = os.path.splitext(out)[0]
-            units = f"hairs per {_unit_name(groom.meters_per_unit)}^2"
-            maps = {
-                "density": (baked.density, units),
-                "combination": (baked.combination_face, "0 multi-strand, 1 clump"),
-            }
-            for name, (values, unit) in maps.items():
-                maps_written.append(
-                    _write_uv_map(
-                        f"{stem}_{name}.exr",
-                        groom.scalp,
-                        values,
-                        recipe.density.map_resolution,
-                        {"hairtool:units": unit, "hairtool:map": name, "hairtool:source": os.fspath(path)},
-                    )
-                )
-            density_map = maps_written[0]
     baked = type(baked)(**{**baked.__dict__, "recipe": recorded})
 
     from hairtool.interpolate import Interpolator
-    from hairtool.usd.hair_io import HairFiles, write_hair
+    from hairtool.usd.bake_io import write_bake
+    from hairtool.usd.hair_io import write_hair
+    from hairtool.usd.output import new_layer_stage
 
     interpolator = Interpolator(baked, groom.guides, recorded, groom.meters_per_unit)
     levels, chunk_children = _hair_levels(
         interpolator, stages, f"interpolating {baked.num_children} children"
     )
     report.counts["levels"] = _level_counts(interpolator)
-    root = _root_of(list(groom.guides.group_names))
+    face_counts = compose.face_counts(source, groom.scalp.mesh_names)
+    guide_names, scalp_names = list(groom.guides.group_names), list(groom.scalp.mesh_names)
 
-    with HairFiles(out) as files:
-
-        def author(stage) -> list[str]:
-            bake_prim = write_bake(
-                stage,
-                root,
-                baked,
-                list(groom.guides.group_names),
-                list(groom.scalp.mesh_names),
-                density_map=os.path.basename(density_map),
-            )
+    with OutputSet(out) as files:
+        maps = []
+        if groom.scalp.uvs is not None:
+            with stages.stage("maps", "writing the baked maps"):
+                units = f"hairs per {_unit_name(groom.meters_per_unit)}^2"
+                for name, values, unit in (
+                    ("density", baked.density, units),
+                    ("combination", baked.combination_face, "0 multi-strand, 1 clump"),
+                ):
+                    metadata = {
+                        "hairtool:units": unit,
+                        "hairtool:map": name,
+                        "hairtool:source": os.fspath(path),
+                    }
+                    _write_uv_map(
+                        files.companion(f"{name}.exr"),
+                        groom.scalp,
+                        values,
+                        recipe.density.map_resolution,
+                        metadata,
+                    )
+                    maps.append(name)
+        with _write_stage(stages, f"writing {out}"), new_layer_stage(files.layer_path) as stage:
+            compose.sublayer_inputs(stage.GetRootLayer(), [os.fspath(path)], files.folder)
+            compose.stage_metadata(stage, groom.up_axis, groom.meters_per_unit, root)
+            compose.define_root(stage, root)
+            bake_prim = write_bake(stage, root, baked, guide_names, scalp_names, hair_root=f"{root}/hair")
             hair = write_hair(
                 stage,
                 root,
@@ -253,26 +276,62 @@ def bake(
                 chunk_children=chunk_children,
                 files=files,
             )
-            files.commit()  # last: the output layer is saved and renamed next
-            return [bake_prim, *hair]
-
-        with _write_stage(stages, f"writing {out}"):
-            report.written = write_groom(
-                out,
-                groom,
-                scalp_face_primvars={
-                    "hairtool:density": baked.density,
-                    "hairtool:combination": baked.combination_face,
-                },
-                extra=author,
+            compose.author_face_primvars(
+                stage,
+                groom.scalp,
+                {"hairtool:density": baked.density, "hairtool:combination": baked.combination_face},
+                face_counts,
             )
-    report.counts["hair_layers"] = len(files.layers)
-    report.written += [os.path.join(files.final, name) for name in files.layers]
-    report.written += maps_written
+            compose.author_guide_purpose(stage, source, guide_names)
+            files.finish()
+            compose.set_assets(
+                stage, bake_prim, {f"hairtool:bake:{n}Map": files.asset(f"{n}.exr") for n in maps}
+            )
+            compose.set_layer_data(stage.GetRootLayer(), files.layer_data())
+            report.written = [root, bake_prim, *hair]
+        if flatten:
+            with stages.stage("flatten", "flattening the output"):
+                compose.flatten(files.layer_path, files.folder)
+    report.counts["hair_layers"] = sum(1 for n in files.companions if n.endswith(".usdc"))
+    report.written += files.written
     report.counts["children"] = baked.num_children
     report.counts["clumps"] = int(len(baked.clump_position))
-    report.timings = dict(stages.timings)
+    report.timings = stages.report_timings()
     return report
+
+
+def _check_not_input(output: str, inputs: Sequence) -> None:
+    """Exit 2 where the output would replace one of the inputs (it composes over them)."""
+    for path in inputs:
+        if path is not None and os.path.abspath(os.fspath(path)) == output:
+            raise UsageError(f"-o {output}: is the input file; name another output")
+
+
+def _read_images(names: Sequence[str]) -> dict[str, np.ndarray]:
+    """The images a recipe names, read at the I/O edge (the bake reads no files)."""
+    from hairtool.image import read_image
+
+    return {name: read_image(name) for name in names}
+
+
+def _empty_groups(file: str, groom: Groom, baked) -> list[Finding]:
+    """A warning per guide group that got no children (its roots off every scalp mesh)."""
+    counts = np.bincount(np.asarray(baked.group, np.int64), minlength=len(groom.guides.group_names))
+    out = []
+    for g, name in enumerate(groom.guides.group_names):
+        if counts[g] == 0:
+            out.append(
+                Finding(
+                    WARNING,
+                    "group-without-children",
+                    name,
+                    None,
+                    "got no children: no scalp triangle near its guide roots grows hair (are its roots on "
+                    "another mesh? name it with --scalp too, or check the density source and masks)",
+                    file=file,
+                )
+            )
+    return out
 
 
 def _write_uv_map(path: str, scalp, face_values: np.ndarray, resolution: int, metadata: dict) -> str:
@@ -298,34 +357,46 @@ def interpolate(
     output: str | os.PathLike,
     posed: str | os.PathLike | None = None,
     *,
+    flatten: bool = False,
     stages: Stages | None = None,
 ) -> Report:
     """Re-apply the bake data stored in ``baked`` to the guides of ``posed`` (default: the rest pose).
 
     Every time sample of the posed guides gives a time sample of the output points, with the
     same strands, in the same order, at every frame. The posed file must hold the baked guide
-    prims (same paths and vertex counts).
+    prims (same paths and vertex counts). The output is a layer composed over ``posed`` (or over
+    ``baked`` without it) holding the hair at the bake's hair path (README, "Output").
     """
     from hairtool.interpolate import Interpolator
-    from hairtool.usd import read_guide_points, write_groom
-    from hairtool.usd.bake_io import read_bake
-    from hairtool.usd.hair_io import HairFiles, write_hair
-    from hairtool.usd.read import open_stage
+    from hairtool.usd import compose, read_guide_points
+    from hairtool.usd.hair_io import write_hair
+    from hairtool.usd.output import OutputSet, check_output_path, new_layer_stage
 
     stages = stages or Stages(show=False)
+    out = check_output_path(output)
     file = os.fspath(baked)
+    _check_not_input(out, [baked, posed])
     report = Report("interpolate", file, output=os.fspath(output))
     with stages.stage("read_bake", f"reading the bake in {file}"):
-        baked_data, guide_paths, scalp_paths = read_bake(open_stage(file), file)
+        baked_data, guide_paths, scalp_paths, root = _read_bake_file(file)
     groom, findings = load(file, guide_paths, scalp_paths, stages=stages)
+    _check_bake_guides(file, baked_data, groom, guide_paths, root)
     _describe(report, groom)
     report.findings = findings
     by_time = None
     guides = groom.guides
+    base = file
     if posed is not None:
         posed_file = os.fspath(posed)
+        base = posed_file
         with stages.stage("read_pose", f"reading guides from {posed_file}"):
-            pose, pose_findings = load(posed_file, guide_paths, (), stages=stages)
+            try:
+                pose, pose_findings = load(posed_file, guide_paths, (), stages=stages)
+            except UsageError as exc:  # the bake's guide prims, not the user's: bad input
+                raise InputError(
+                    f"{posed_file}: does not hold the guide prims the bake in {file} was made from "
+                    f"({', '.join(guide_paths)}): {str(exc).split(': ', 2)[-1]}"
+                ) from None
             report.findings += pose_findings
             if not np.array_equal(pose.guides.counts, groom.guides.counts):
                 raise InputError(
@@ -338,32 +409,67 @@ def interpolate(
                 by_time = dict(zip(pose.time_codes, frames, strict=True))
             else:
                 guides = pose.guides
+            from hairtool.usd.read import open_stage
+
+            compose.check_free(open_stage(posed_file), posed_file, root, "the bake's hair prim")
         report.counts["frames"] = len(by_time) if by_time else 1
     interpolator = Interpolator(baked_data, groom.guides, baked_data.recipe, groom.meters_per_unit)
     pose = guides.points if by_time is None and guides is not groom.guides else None
     levels, chunk_children = _hair_levels(interpolator, stages, "interpolating", by_time, pose)
     report.counts["levels"] = _level_counts(interpolator)
 
-    with HairFiles(output) as files:
-
-        def author(stage) -> list[str]:
+    with OutputSet(out) as files:
+        with _write_stage(stages, f"writing {out}"), new_layer_stage(files.layer_path) as stage:
+            compose.sublayer_inputs(stage.GetRootLayer(), [base], files.folder)
+            compose.stage_metadata(stage, groom.up_axis, groom.meters_per_unit, root)
+            compose.define_root(stage, root)
             hair = write_hair(
                 stage,
-                _root_of(guide_paths),
+                root,
                 levels,
                 baked_data.recipe["output"]["curve_type"],
                 chunk_children=chunk_children,
                 files=files,
             )
-            files.commit()  # last: the output layer is saved and renamed next
-            return hair
-
-        with _write_stage(stages, f"writing {os.fspath(output)}"):
-            report.written = write_groom(output, groom, points_by_time=by_time, guides=guides, extra=author)
-    report.counts["hair_layers"] = len(files.layers)
-    report.written += [os.path.join(files.final, name) for name in files.layers]
-    report.timings = dict(stages.timings)
+            if by_time:
+                compose.time_range(stage, min(by_time), max(by_time))
+            files.finish()
+            compose.set_layer_data(stage.GetRootLayer(), files.layer_data())
+            report.written = hair
+        if flatten:
+            with stages.stage("flatten", "flattening the output"):
+                compose.flatten(files.layer_path, files.folder)
+    report.counts["hair_layers"] = sum(1 for n in files.companions if n.endswith(".usdc"))
+    report.written += files.written
+    report.timings = stages.report_timings()
     return report
+
+
+def _read_bake_file(file: str):
+    """(bake, guide prims, scalp prims, hairtool's prim) of a bake output."""
+    from hairtool.usd.bake_io import hairtool_prim_of, read_bake
+    from hairtool.usd.read import open_stage
+
+    stage = open_stage(file)
+    baked, guide_paths, scalp_paths = read_bake(stage, file)
+    return baked, guide_paths, scalp_paths, hairtool_prim_of(stage, file)
+
+
+def _check_bake_guides(file: str, baked, groom: Groom, guide_paths: Sequence[str], root: str = "") -> None:
+    """Exit 3 where the guides a bake names are not the guides it was made for (naming the bake
+    prim and the guide prims)."""
+    bake_prim = f"{root}/bake" if root else "the bake"
+    if groom.guides.num_curves != len(baked.guide_valid):
+        raise InputError(
+            f"{file}:{bake_prim}: was made for {len(baked.guide_valid)} guides but its guide prims "
+            f"({', '.join(guide_paths)}) now hold {groom.guides.num_curves} curves: the guides were "
+            "changed after the bake; bake again"
+        )
+    if len(baked.guide_root_normal) != groom.guides.num_curves:
+        raise InputError(
+            f"{file}:{bake_prim}.hairtool:bake:guideRootNormals: has {len(baked.guide_root_normal)} "
+            f"entries for {groom.guides.num_curves} guides ({', '.join(guide_paths)}): broken bake data"
+        )
 
 
 #: The :class:`hairtool.bake.Bake` fields with one row per child (its docstring's "child arrays").
@@ -421,8 +527,7 @@ def _hair_levels(
     pose; neither: the rest pose.
     """
     from hairtool.interpolate import Interpolator
-    from hairtool.lod import level_primvars, plan_levels
-    from hairtool.usd.hair_io import HairLevel, LevelSource
+    from hairtool.lod import HairLevel, LevelSource, level_primvars, plan_levels
 
     bake = interpolator.bake
     chunk_children = int(interpolator.recipe["output"].get("chunk_children", 100_000))
@@ -480,3 +585,77 @@ def _write_stage(stages: Stages, description: str):
     with stages.stage("write", description):
         yield
     stages.timings["write"] -= stages.timings.get("interpolate", 0.0) - before
+
+
+def preview(
+    scene: str | os.PathLike,
+    output: str | os.PathLike | None = None,
+    *,
+    camera: str | None = None,
+    hair: str | None = None,
+    resolution: tuple[int, int] | None = None,
+    samples: int | None = None,
+    frame: float | None = None,
+    aovs: Sequence[str] | None = None,
+    view: str | None = None,
+    turntable: int | None = None,
+    settings=None,
+    labels: dict[str, str] | None = None,
+    image: bool = True,
+    device: str = "auto",
+) -> tuple[np.ndarray | None, dict]:
+    """Render SCENE as ``hairtool preview`` does; returns (image, report), writing a file only where
+    ``output`` is given (``.png`` or ``.exr``; a turntable writes ``<stem>_0000<suffix>``, ...).
+
+    The options are the command's (docs/preview.md): ``camera``, ``hair``, ``resolution`` (width,
+    height), ``samples``, ``frame``, ``aovs`` (``("depth", "shadow")``), ``view`` (``"front"``,
+    ``"back"``, ``"left"``, ``"right"``, ``"top"``, ``"three-quarter"``), ``turntable`` (N images),
+    and ``settings``: any other preview settings by name (``{"hair_opacity": 0.6}``, what ``--set``
+    gives), or a complete :class:`~hairtool.preview.scene.PreviewSettings` used as it is. Settings
+    come from these arguments, over the ``[preview]`` section of the recipe the rendered bake
+    recorded, over the defaults; ``resolution`` over the stage's ``UsdRender.Settings`` over the
+    recipe. Every value is checked (a UsageError names it; ``labels`` maps a setting to the name an
+    error gives it, as the CLI's ``--resolution 100000x100000``). An option given both as an
+    argument and in ``settings`` is a UsageError.
+
+    ``image``: (H, W, C) float32 (N, H, W, C for a turntable), linear RGB premultiplied by A, A the
+    coverage, then the AOV channels asked for (``report["channels"]``), as the EXR holds them
+    whatever the output format; None with ``image=False`` (frames are written and dropped).
+    ``device``: "auto" (the GPU where numba-cuda finds one, else the CPU), "cpu" or "cuda" (a
+    UsageError without a usable GPU); ``report["device"]`` says which ran and why.
+    ``report`` is the ``--json`` object: camera, facing direction, lights, hair, passes, timings,
+    notes (``note:`` thin hair, ``warning:`` what the preview ignores).
+    """
+    from hairtool.errors import UsageError
+    from hairtool.preview.render import preview_image
+    from hairtool.preview.scene import PreviewSettings, SettingsLayer
+
+    labels = dict(labels or {})
+    options = {
+        "resolution": resolution,
+        "samples": samples,
+        "aovs": aovs,
+        "view": view,
+        "turntable": turntable,
+    }
+    options = {k: (tuple(v) if k == "aovs" else v) for k, v in options.items() if v is not None}
+    base = settings if isinstance(settings, PreviewSettings) else None
+    given = {} if base is not None or settings is None else dict(settings)
+    for name in sorted(set(options) & set(given)):
+        first = labels.get(name, f"{name}={options[name]!r}")
+        raise UsageError(f"{first} and settings {name}={given[name]!r} both set {name}: give one")
+    layers = [
+        SettingsLayer(given, labels=labels, source="settings"),
+        SettingsLayer(options, labels=labels, source="argument"),
+    ]
+    return preview_image(
+        scene,
+        output,
+        camera=camera,
+        hair=hair,
+        settings=base,
+        frame=frame,
+        layers=[layer for layer in layers if layer.values],
+        keep_image=image,
+        device=device,
+    )

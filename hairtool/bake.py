@@ -17,6 +17,7 @@ Stages, in order (each a function below):
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -170,21 +171,36 @@ def guide_spacing_density(scalp: Scalp, guide_roots: np.ndarray, k: int = 6) -> 
     return k / (np.pi * r * r)
 
 
-def _map_source(scalp: Scalp, image: str, primvar: str, what: str) -> np.ndarray | None:
+def recipe_images(recipe) -> list[str]:
+    """Every image file the recipe names (painted density, masks, combination, LOD maps), in
+    order: what the command reads (at the I/O edge) and hands :func:`bake` as arrays."""
+    d, lv = recipe.density, recipe.lod
+    names = [d.image if d.source == "image" else ""]
+    names += [m.image for m in d.masks]
+    names.append(recipe.interpolation.combination_image)
+    names += [name for level in lv for name in (level.density_image, level.width_image)]
+    return list(dict.fromkeys(n for n in names if n))
+
+
+def _map_source(
+    scalp: Scalp, image: str, primvar: str, what: str, images: Mapping[str, np.ndarray]
+) -> np.ndarray | None:
     """Per-face values of an image (on UVs) or a scalp primvar; None when neither is named."""
     from hairtool import maps
 
     if image:
-        from hairtool.image import read_image
-
-        return maps.face_values_from_image(scalp, read_image(image))[:, 0].astype(np.float64)
+        if image not in images:
+            raise InputError(f"recipe: the {what} image {image} was not read (pass it in images=)")
+        return maps.face_values_from_image(scalp, images[image])[:, 0].astype(np.float64)
     if primvar:
         values = maps.face_values_from_primvar(scalp, primvar)
         return np.asarray(values, dtype=np.float64).reshape(len(values), -1)[:, 0]
     return None
 
 
-def density_per_face(groom: Groom, recipe, guide_roots: np.ndarray) -> np.ndarray:
+def density_per_face(
+    groom: Groom, recipe, guide_roots: np.ndarray, images: Mapping[str, np.ndarray]
+) -> np.ndarray:
     """(F,) density in hairs per scene unit² (or relative, when only proportions are known)."""
     scalp = groom.scalp
     d = recipe.density
@@ -193,11 +209,11 @@ def density_per_face(groom: Groom, recipe, guide_roots: np.ndarray) -> np.ndarra
     elif d.source == "uniform":
         density = np.full(scalp.num_triangles, d.value if d.value > 0 else 1.0)
     else:
-        density = _map_source(scalp, d.image if d.source == "image" else "", d.primvar, "density")
+        density = _map_source(scalp, d.image if d.source == "image" else "", d.primvar, "density", images)
         if density is None:
             raise InputError(f"recipe: [density].source = {d.source!r} needs [density].{d.source} to be set")
     for mask in d.masks:
-        m = _map_source(scalp, mask.image, mask.primvar, "mask")
+        m = _map_source(scalp, mask.image, mask.primvar, "mask", images)
         if m is not None:
             density = density * (1.0 - m if mask.invert else m)
     if d.region == "guides":
@@ -287,8 +303,12 @@ def assign_clumps(
 # ------------------------------------------------------------------------------------ bake
 
 
-def bake(groom: Groom, recipe) -> Bake:
-    """Bake a groom with a recipe (:class:`hairtool.recipe.Recipe`). Deterministic for the seed."""
+def bake(groom: Groom, recipe, images: Mapping[str, np.ndarray] | None = None) -> Bake:
+    """Bake a groom with a recipe (:class:`hairtool.recipe.Recipe`). Deterministic for the seed.
+
+    ``images``: {file name: (H, W, C) float32} for every image the recipe names
+    (:func:`recipe_images`), read by the caller: the bake reads no files.
+    """
     import time
 
     from hairtool.weights import child_groups_from_guides, multistrand_weights
@@ -314,7 +334,8 @@ def bake(groom: Groom, recipe) -> Bake:
     lap("guide_frames")
 
     # density and child count
-    density = density_per_face(groom, recipe, roots[valid])
+    images = dict(images or {})
+    density = density_per_face(groom, recipe, roots[valid], images)
     areas = scalp.areas
     weight = density * areas
     if weight.sum() <= 0:
@@ -373,7 +394,11 @@ def bake(groom: Groom, recipe) -> Bake:
 
     # combination map
     comb_face = _map_source(
-        scalp, recipe.interpolation.combination_image, recipe.interpolation.combination_primvar, "combination"
+        scalp,
+        recipe.interpolation.combination_image,
+        recipe.interpolation.combination_primvar,
+        "combination",
+        images,
     )
     if comb_face is None:
         combination = np.full(n, recipe.interpolation.combination, np.float32)
@@ -391,7 +416,7 @@ def bake(groom: Groom, recipe) -> Bake:
     width_scale = np.exp(streams[4].normal(size=n) * widths.random_scale)
     width_scale[stray] *= dev.stray_width
     lod_rank = (streams[5].permutation(n) + 0.5) / max(n, 1)
-    lod_density, lod_width = _lod_maps(scalp, recipe, face)
+    lod_density, lod_width = _lod_maps(scalp, recipe, face, images)
     lap("deviations_widths")
 
     return Bake(
@@ -427,7 +452,7 @@ def bake(groom: Groom, recipe) -> Bake:
     )
 
 
-def _lod_maps(scalp: Scalp, recipe, face: np.ndarray):
+def _lod_maps(scalp: Scalp, recipe, face: np.ndarray, images: Mapping[str, np.ndarray]):
     """(N, L) artist LOD density and width map values at the child roots, or None without maps."""
     levels = recipe.lod
     if not any(lv.density_image or lv.width_image for lv in levels):
@@ -435,10 +460,10 @@ def _lod_maps(scalp: Scalp, recipe, face: np.ndarray):
     dens = np.ones((len(face), len(levels)), np.float32)
     width = np.ones((len(face), len(levels)), np.float32)
     for i, lv in enumerate(levels):
-        d = _map_source(scalp, lv.density_image, "", "lod density")
+        d = _map_source(scalp, lv.density_image, "", "lod density", images)
         if d is not None:
             dens[:, i] = np.clip(d[face], 0.0, 1.0)
-        wv = _map_source(scalp, lv.width_image, "", "lod width")
+        wv = _map_source(scalp, lv.width_image, "", "lod width", images)
         if wv is not None:
             width[:, i] = np.clip(wv[face], 0.0, None)
     return dens, width

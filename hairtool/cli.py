@@ -11,11 +11,11 @@ import click
 from rich.console import Console
 
 from hairtool import __version__
-from hairtool.errors import EXIT_INTERNAL, EXIT_INVALID_INPUT, EXIT_OK, HairtoolError
+from hairtool.errors import EXIT_INTERNAL, EXIT_INVALID_INPUT, EXIT_OK, EXIT_USAGE, HairtoolError
 from hairtool.progress import Stages
 
-_err = Console(stderr=True, highlight=False, soft_wrap=True)
-_out = Console(highlight=False, soft_wrap=True)
+_err = Console(stderr=True, highlight=False, soft_wrap=True, emoji=False)
+_out = Console(highlight=False, soft_wrap=True, emoji=False)
 
 
 def _common(func):
@@ -35,6 +35,9 @@ def _common(func):
             _fail(str(exc), exc.exit_code, as_json, getattr(exc, "issues", []))
         except (click.exceptions.Exit, click.ClickException):
             raise
+        except OSError as exc:  # a path (or address) the user gave that cannot be used: their mistake
+            reason = exc.strerror or str(exc)
+            _fail(f"{exc.filename}: {reason}" if exc.filename else reason, EXIT_USAGE, as_json, [])
         except Exception as exc:  # internal error: show where, exit 1
             _err.print(traceback.format_exc(), markup=False)
             _fail(f"internal error: {type(exc).__name__}: {exc}", EXIT_INTERNAL, as_json, [])
@@ -56,13 +59,19 @@ def _fail(message: str, code: int, as_json: bool, issues: list) -> None:
     sys.exit(code)
 
 
-def _print_findings(report, quiet: bool) -> None:
+def _print_findings(report, quiet: bool, strict: bool = False) -> None:
+    """Every finding on stdout; when quiet (-q, --json), only those that fail the command (errors, and
+    warnings with ``strict``), on stderr, one line each: errors still go to stderr."""
     if quiet:
+        from hairtool.validate import failing
+
+        for f in failing(report.findings, strict):
+            _err.print(f"hairtool: {f}", markup=False, emoji=False)
         return
     for f in report.findings:
         style = {"error": "red", "warning": "yellow"}.get(f.severity, "dim")
         _out.print(f"[{style}]{f.severity}[/{style}]: ", end="")
-        _out.print(str(f).split(": ", 1)[1], markup=False)
+        _out.print(str(f).split(": ", 1)[1], markup=False, emoji=False)
 
 
 def _prims_options(func):
@@ -83,7 +92,25 @@ def _prims_options(func):
     return func
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+class _Group(click.Group):
+    """click's group, but a command-line mistake click itself catches (a bad flag value, a missing
+    argument) also answers ``--json`` with a JSON object on stdout, as every other error does."""
+
+    def main(self, args=None, *rest, standalone_mode: bool = True, **kwargs):
+        argv = list(sys.argv[1:] if args is None else args)
+        try:
+            return super().main(argv, *rest, standalone_mode=False, **kwargs)
+        except click.ClickException as exc:
+            exc.show()
+            if "--json" in argv:
+                print(json.dumps({"ok": False, "exit_code": exc.exit_code, "error": exc.format_message()}))
+            sys.exit(exc.exit_code)
+        except click.exceptions.Abort:
+            _err.print("Aborted!", markup=False)
+            sys.exit(1)
+
+
+@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="hairtool")
 def main() -> None:
     """hairtool: guide hair in USD -> bake -> interpolated hair in USD -> preview.
@@ -104,10 +131,13 @@ def validate(groom, guides, scalp, strict, stages, as_json, quiet):
     With no --guides/--scalp, every BasisCurves prim is checked against every Mesh.
     Exits 3 on errors (and on warnings with --strict).
     """
+    from rich.markup import escape
+
     from hairtool import api
+    from hairtool.validate import plural
 
     report = api.validate(groom, guides, scalp, strict=strict, stages=stages)
-    _print_findings(report, quiet or as_json)
+    _print_findings(report, quiet or as_json, strict=strict)
     if not (quiet or as_json):
         c = report.counts
         verdict = "[green]ok[/green]" if report.ok else "[red]FAILED[/red]"
@@ -117,7 +147,8 @@ def validate(groom, guides, scalp, strict, stages, as_json, quiet):
             if c
             else ""
         )
-        _out.print(f"{groom}: {verdict}: {len(report.errors)} errors, {len(report.warnings)} warnings{read}")
+        counted = f"{plural(len(report.errors), 'error')}, {plural(len(report.warnings), 'warning')}"
+        _out.print(f"{escape(groom)}: {verdict}: {counted}{escape(read)}", emoji=False)
     return report, EXIT_OK if report.ok else EXIT_INVALID_INPUT
 
 
@@ -156,7 +187,7 @@ def convert(groom, output, guides, scalp, strict, meters_per_unit, up_axis, stag
         c = report.counts
         _out.print(
             f"wrote {output}: {c['curves']} curves, {c['points']} points "
-            f"({', '.join(report.written)}) in {sum(report.timings.values()):.2f} s"
+            f"({', '.join(report.written)}) in {report.total_seconds:.2f} s"
         )
     return report, EXIT_OK
 
@@ -167,8 +198,22 @@ _FARM_OPTIONS = (
         metavar="ADDRESS|local",
         help="Run the tasks on Dask distributed: a scheduler address, or 'local' for a LocalCluster.",
     ),
-    click.option("--workers", type=int, default=2, show_default=True, help="Workers of a 'local' cluster."),
+    click.option("--workers", type=int, help="Workers of a --scheduler local cluster (default 2)."),
 )
+
+
+def _check_farm_flags(scheduler: str | None, workers: int | None) -> int:
+    """The worker count of a local cluster (2 by default); --workers without one is exit 2."""
+    from hairtool.errors import UsageError
+
+    if workers is not None and scheduler != "local":
+        raise UsageError(
+            f"--workers {workers}: sets the size of a --scheduler local cluster; with "
+            f"{'--scheduler ' + scheduler if scheduler else 'no --scheduler'} it would do nothing"
+        )
+    if workers is not None and workers < 1:
+        raise UsageError(f"--workers {workers}: must be at least 1")
+    return 2 if workers is None else workers
 
 
 def _farm_options(func):
@@ -207,6 +252,9 @@ def _progress_printer(what: str, show: bool):
 )
 @_prims_options
 @click.option("--strict", is_flag=True, help="Warnings fail too (exit 3, nothing written).")
+@click.option(
+    "--flatten", is_flag=True, help="Write one self-contained layer instead of one composed over GROOM."
+)
 @_common
 def bake(
     groom,
@@ -220,6 +268,7 @@ def bake(
     guides,
     scalp,
     strict,
+    flatten,
     stages,
     as_json,
     quiet,
@@ -227,33 +276,54 @@ def bake(
     """Bake GROOM.usd: density map, child roots, multi-strand weights, clumps, deviations, widths,
     then interpolate the final hair (every LOD level) and write it all.
 
-    Writes OUTPUT with the guides, the scalp (with its per-triangle density), the bake data
-    (HairtoolBakeAPI) and the hair (/Groom/hair/lod*; a level of more than
-    output.chunk_children strands as chunk prims whose data are payload layers in OUTPUT_hair/),
-    and OUTPUT_density.exr and OUTPUT_combination.exr beside it where the scalp has UVs.
+    Writes OUTPUT, a layer that sublayers GROOM (the artist's data, untouched) and adds hairtool's
+    prim (output.prim, default <default prim>/hairtool) with the bake data (bake) and the hair
+    (hair/lod*), plus the density primvars on the scalp and purpose "guide" on the guides; its
+    companion files (the EXR maps where the scalp has UVs, chunk layers of levels of more than
+    output.chunk_children strands) go to OUTPUT_data/. --flatten: one self-contained layer.
 
     Several grooms (or a quoted glob): OUTPUT is a folder, one task per groom (on Dask with
     --scheduler), a summary of each at the end; a failed groom does not stop the others, and
-    the exit code is 3 if any failed.
+    the exit code is 3 if any failed. Outputs are OUTPUT/<name>.usdc; grooms of the same file name
+    mirror their path below the grooms' common folder (chars/a/groom.usda -> OUTPUT/a/groom.usdc).
     """
     import glob
 
     from hairtool import api
+    from hairtool.errors import UsageError
     from hairtool.recipe import parse_set_option
 
+    workers = _check_farm_flags(scheduler, workers)
     overrides = dict(parse_set_option(text) for text in settings)
-    if children is not None:
-        overrides["children.count"] = children
-    if seed is not None:
-        overrides["children.seed"] = seed
-    files = sorted(
-        {f for pattern in groom for f in (glob.glob(pattern) if glob.has_magic(pattern) else [pattern])}
-    )
-    if len(files) != 1 or scheduler or glob.has_magic(groom[0]):
+    for flag, key, value in (("--children", "children.count", children), ("--seed", "children.seed", seed)):
+        if value is None:
+            continue
+        if key in overrides:
+            raise UsageError(f"{flag} {value} and --set {key}={overrides[key]!r}: give one of them")
+        overrides[key] = value
+    files = []
+    for pattern in groom:
+        matched = glob.glob(pattern) if glob.has_magic(pattern) else [pattern]
+        if not matched:
+            raise UsageError(f"{pattern}: matches no file")
+        files += matched
+    files = sorted(set(files))
+    many = len(files) != 1 or glob.has_magic(groom[0])
+    if scheduler and not many:
+        raise UsageError(
+            f"--scheduler {scheduler}: runs several grooms (OUTPUT a folder) as tasks; "
+            f"bake one groom without it"
+        )
+    if many:
         from hairtool import farm
 
         options = dict(
-            guides=guides, scalp=scalp, recipe_path=recipe_path, overrides=overrides, strict=strict
+            guides=guides,
+            scalp=scalp,
+            recipe_path=recipe_path,
+            overrides=overrides,
+            strict=strict,
+            flatten=flatten,
         )
         report = farm.bake_many(
             files,
@@ -281,6 +351,7 @@ def bake(
         recipe_path=recipe_path,
         overrides=overrides,
         strict=strict,
+        flatten=flatten,
         stages=stages,
     )
     _print_findings(report, quiet or as_json)
@@ -289,7 +360,7 @@ def bake(
         _out.print(
             f"wrote {', '.join([output] + [w for w in report.written if w.endswith('.exr')])}: "
             f"{c['children']} children, {c['clumps']} clumps from {c['curves']} guides "
-            f"in {sum(report.timings.values()):.2f} s"
+            f"in {report.total_seconds:.2f} s"
         )
     return report, EXIT_OK
 
@@ -308,22 +379,47 @@ def bake(
 @click.option(
     "--frames", metavar="FIRST-LAST", help="Frames to interpolate in chunks, stitched with value clips."
 )
-@click.option("--chunk", type=int, default=24, show_default=True, help="Frames per task (with --frames).")
+@click.option("--chunk", type=int, help="Frames per task (with --frames; default 24).")
 @click.option(
     "--resume", is_flag=True, help="Skip the chunks whose layer is already written (with --frames)."
 )
 @_farm_options
+@click.option(
+    "--flatten", is_flag=True, help="Write one self-contained layer instead of one composed over its input."
+)
 @_common
-def interpolate(baked, output, posed, frames, chunk, resume, scheduler, workers, stages, as_json, quiet):
+def interpolate(
+    baked, output, posed, frames, chunk, resume, scheduler, workers, flatten, stages, as_json, quiet
+):
     """Re-apply the bake data in BAKED.usd to new guide poses, without re-baking.
 
-    Animated (time-sampled) guides give time-sampled hair: every frame, same strands, same order.
+    OUTPUT composes over POSED.usd (over BAKED.usd without --guides) and holds the hair at the
+    bake's hair prim. Animated (time-sampled) guides give time-sampled hair: every frame, same
+    strands, same order.
     With --frames, the range is split into chunks of --chunk frames, one task each (in this process,
     or on Dask with --scheduler), each writing one layer under OUTPUT_clips/, stitched into OUTPUT
     with USD value clips; --resume re-runs only the missing chunks.
     """
     from hairtool import api
+    from hairtool.errors import UsageError
 
+    if not frames:
+        given = [
+            flag
+            for flag, on in (
+                ("--chunk", chunk is not None),
+                ("--resume", resume),
+                ("--scheduler", scheduler),
+                ("--workers", workers is not None),
+            )
+            if on
+        ]
+        if given:
+            raise UsageError(
+                f"{', '.join(given)}: only with --frames (the farm form); without it, leave them out"
+            )
+    workers = _check_farm_flags(scheduler, workers)
+    chunk = 24 if chunk is None else chunk
     if frames:
         from hairtool import farm
 
@@ -339,6 +435,7 @@ def interpolate(baked, output, posed, frames, chunk, resume, scheduler, workers,
             workers=workers,
             resume=resume,
             progress=_progress_printer("interpolate", not (quiet or as_json)),
+            flatten=flatten,
         )
         if not (quiet or as_json):
             for r in report.failed:
@@ -349,12 +446,12 @@ def interpolate(baked, output, posed, frames, chunk, resume, scheduler, workers,
                 f"{report.workers} worker(s), {report.seconds:.2f} s ({report.per_frame_seconds:.3f} s/frame)"
             )
         return report, EXIT_OK if report.ok else EXIT_INTERNAL
-    report = api.interpolate(baked, output, posed, stages=stages)
+    report = api.interpolate(baked, output, posed, flatten=flatten, stages=stages)
     _print_findings(report, quiet or as_json)
     if not (quiet or as_json):
         levels = ", ".join(f"{lv['strands']} strands" for lv in report.counts["levels"])
         frames = report.counts.get("frames", 1)
-        _out.print(f"wrote {output}: {levels} x {frames} frame(s) in {sum(report.timings.values()):.2f} s")
+        _out.print(f"wrote {output}: {levels} x {frames} frame(s) in {report.total_seconds:.2f} s")
     return report, EXIT_OK
 
 
@@ -370,14 +467,31 @@ def interpolate(baked, output, posed, frames, chunk, resume, scheduler, workers,
     help="Hair to render: curves, LOD root, bake or a parent (default: final hair, else bakes, else curves).",
 )
 @click.option(
-    "--resolution", metavar="WxH", help="Image size (default: UsdRender.Settings, else the settings)."
+    "--resolution",
+    metavar="WxH",
+    help="Image size, 1..16384 a side (default: UsdRender.Settings, else the bake's recipe, else 960x540).",
 )
-@click.option("--samples", type=int, help="Supersamples per pixel side (n x n); 1 turns SSAA off.")
+@click.option(
+    "--samples",
+    type=int,
+    help="Supersamples per pixel side (n x n, 1..8; default: the bake's recipe, else 2).",
+)
 @click.option(
     "--frame",
     type=float,
     metavar="F",
-    help="USD time code to render (default: the default time, else the earliest time sample).",
+    help="USD time code, within the stage's time samples (default: the default time, else the earliest).",
+)
+@click.option(
+    "--view",
+    type=click.Choice(["front", "back", "left", "right", "top", "three-quarter"]),
+    help="Automatic camera from this side of the groom (relative to the way it faces and the up axis).",
+)
+@click.option(
+    "--turntable",
+    type=int,
+    metavar="N",
+    help="N images of an orbit around the up axis: IMAGE_0000.png ... IMAGE_{N-1}.png (1..3600).",
 )
 @click.option(
     "--aov",
@@ -393,23 +507,47 @@ def interpolate(baked, output, posed, frames, chunk, resume, scheduler, workers,
     metavar="KEY=VALUE",
     help="Any preview setting (e.g. --set shadow_taps=36, --set hair_opacity=0.6), value in TOML syntax.",
 )
+@click.option(
+    "--device",
+    type=click.Choice(["auto", "cpu", "cuda"]),
+    default="auto",
+    show_default=True,
+    help="cuda: the GPU renderer (pip install 'hairtool[cuda]'); auto: the GPU where one is usable, else "
+    "the CPU (--json says which ran and why).",
+)
 @_common
-def preview(scene, output, camera, hair, resolution, samples, frame, aovs, settings, stages, as_json, quiet):
+def preview(
+    scene,
+    output,
+    camera,
+    hair,
+    resolution,
+    samples,
+    frame,
+    view,
+    turntable,
+    aovs,
+    settings,
+    device,
+    stages,
+    as_json,
+    quiet,
+):
     """Render SCENE.usd (a bake output, or any stage with curves) with the numba rasterizer:
     camera-facing ribbons, Kajiya-Kay with two shifted highlights, tangent jitter, shadow maps with
     PCF (absorption-weighted for translucent hair), SSAA and depth-ordered blending.
 
     Hair: the final hair if the stage has it, else the guides + bake data interpolated on the fly,
-    else every BasisCurves prim as it is (--hair picks). Only the passes the scene calls for run;
-    --json lists them with their times.
+    else every BasisCurves prim of purpose default or render as it is (--hair picks). Settings:
+    flags and --set over the bake's recorded recipe ([preview]) over the defaults. Camera: --camera,
+    else the stage's, else the automatic framing from the side the groom faces (--view, --turntable).
+    Only the passes the scene calls for run; --json lists them with their times.
     """
-    import dataclasses
-    import tomllib
-
+    from hairtool import api
     from hairtool.errors import UsageError
-    from hairtool.preview.render import preview as run_preview
-    from hairtool.preview.scene import PreviewSettings
+    from hairtool.preview.scene import parse_set_option
 
+    labels = {}
     size = None
     if resolution:
         try:
@@ -417,44 +555,53 @@ def preview(scene, output, camera, hair, resolution, samples, frame, aovs, setti
             size = (w, h)
         except ValueError:
             raise UsageError(f"--resolution {resolution!r}: expected WIDTHxHEIGHT, e.g. 1920x1080") from None
+        labels["resolution"] = f"--resolution {resolution}"
     values = {}
-    fields = {f.name for f in dataclasses.fields(PreviewSettings)}
     for text in settings:
-        key, _, raw = text.partition("=")
-        key = key.strip()
-        if key not in fields:
-            raise UsageError(
-                f"--set {text!r}: unknown preview setting {key!r}; known: {', '.join(sorted(fields))}"
-            )
-        try:
-            value = tomllib.loads(f"v = {raw}")["v"]
-        except tomllib.TOMLDecodeError:
-            value = raw
-        values[key] = tuple(value) if isinstance(value, list) else value
-    if samples is not None:
-        values["samples"] = samples
+        key, value = parse_set_option(text)
+        values[key] = value
+        labels[key] = f"--set {text!r}"
+    names = None
     if aovs:
         names = [a.strip().lower() for text in aovs for a in text.split(",") if a.strip()]
-        known = ("depth", "shadow")
-        unknown = [a for a in names if a not in known]
-        if unknown:
-            raise UsageError(f"--aov {','.join(unknown)}: unknown AOV; known: {', '.join(known)}")
-        values["aovs"] = tuple(dict.fromkeys([*values.get("aovs", ()), *names]))
-    if isinstance(values.get("aovs"), str):
-        values["aovs"] = (values["aovs"],)
-    preview_settings = PreviewSettings(**values)
-    report = run_preview(
-        scene, output, camera=camera, hair=hair, resolution=size, settings=preview_settings, frame=frame
+        labels["aovs"] = f"--aov {','.join(aovs)}"
+    for flag, value in (("samples", samples), ("view", view), ("turntable", turntable)):
+        if value is not None:
+            labels[flag] = f"--{flag} {value}"
+    _, report = api.preview(
+        scene,
+        output,
+        camera=camera,
+        hair=hair,
+        resolution=size,
+        samples=samples,
+        frame=frame,
+        aovs=names,
+        view=view,
+        turntable=turntable,
+        settings=values,
+        labels=labels,
+        image=False,
+        device=device,
     )
     if not (quiet or as_json):
         for note in report.get("notes", []):
-            if note.startswith("warning:"):
+            if note.startswith(("warning:", "note:")):
                 _err.print(f"hairtool: {note}", markup=False)
         passes = report.get("passes", [])
         text = ", ".join(
             f"{p['name']} {p['seconds']:.2f} s" if isinstance(p, dict) else str(p) for p in passes
         )
-        _out.print(f"wrote {output}: {text}", markup=False)
+        if report.get("turntable"):
+            frames = report["turntable"]
+            what = (
+                f"1 image {frames[0]['output']}"
+                if len(frames) == 1
+                else f"{len(frames)} images {frames[0]['output']} .. {frames[-1]['output']}"
+            )
+            _out.print(f"wrote {what}: the first's {text}", markup=False)
+        else:
+            _out.print(f"wrote {output}: {text}", markup=False)
 
     class _Report:
         def to_json(self):
@@ -476,31 +623,51 @@ def preview(scene, output, camera, hair, resolution, samples, frame, aovs, setti
 @click.option(
     "--children", type=int, default=20000, show_default=True, help="Children per bake in the sweeps."
 )
-@click.option("--quick", is_flag=True, help="A small, fast sweep (2000 children, no repeats).")
+@click.option("--quick", is_flag=True, help="A small, fast sweep (2000 children, 2 rounds, 160x90 images).")
+@click.option(
+    "--assets",
+    "assets",
+    metavar="DIR",
+    default=None,
+    help="Folder of the real assets also measured (default: $HAIRTOOL_ASSETS, else shared/assets beside "
+    "the repository; '' for none).",
+)
 @_common
-def bench(groom, out_dir, children, quick, stages, as_json, quiet):
+def bench(groom, out_dir, children, quick, assets, stages, as_json, quiet):
     """What accuracy costs in time: sweep every quality knob on GROOM.usd (the bundled sample by
-    default) and write a Markdown table, a CSV and error-against-time plots with the defaults marked."""
+    default) and on the real assets found, each against its stated reference, timing the passes it
+    changes; write bench.md (with the budget table and the Pareto front of the preview knobs), CSVs
+    and plots."""
     import os
-
-    from hairtool import api
-    from hairtool.bench import run_bench
-
-    groom = groom or os.path.join(
-        os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "sample_assets", "sample_groom.usda"
-    )
     import tempfile
 
-    os.makedirs(out_dir, exist_ok=True)
+    from hairtool.bench import DEFAULT_ASSETS, default_groom, run_bench
+    from hairtool.errors import InputError, UsageError
+
+    if groom and not os.path.isfile(groom):
+        raise InputError(f"{groom}: no such file")
+    if assets and not os.path.isdir(assets):
+        raise UsageError(f"--assets {assets}: no such folder")
+    if os.path.exists(out_dir) and not os.path.isdir(out_dir):
+        raise UsageError(f"--out {out_dir}: is a file, not a folder")
+    try:
+        os.makedirs(out_dir, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"--out {out_dir}: cannot make the folder ({exc.strerror or exc})") from None
     with tempfile.TemporaryDirectory() as tmp:
-        baked = os.path.join(tmp, "bench_baked.usdc")  # the preview knobs' scene, not kept
-        with stages.stage("bake", "baking the preview scene"):
-            api.bake(groom, baked, overrides={"children.count": min(children, 20000)})
-        with stages.stage("sweeps", "sweeping the quality knobs"):
-            rows, written = run_bench(groom, out_dir, children=children, quick=quick, baked_path=baked)
+        groom = groom or default_groom(tmp)  # the sample: the repository's file, else generated here
+        rows, written = run_bench(
+            groom,
+            out_dir,
+            children=children,
+            quick=quick,
+            assets=DEFAULT_ASSETS if assets is None else assets,
+            stages=stages,
+        )
     if not (quiet or as_json):
-        _out.print(open(written[0]).read(), markup=False)
-        _out.print(f"wrote {', '.join(written)}")
+        with open(written[0]) as f:  # the header and the budget table; the knobs' tables are in the file
+            _out.print(f.read().split("\n## Coverage", 1)[0].split("\n## Knobs", 1)[0], markup=False)
+        _out.print(f"wrote {', '.join(written)}", markup=False)
 
     class _Report:
         def to_json(self):
@@ -509,7 +676,7 @@ def bench(groom, out_dir, children, quick, stages, as_json, quiet):
                 "ok": True,
                 "input": groom,
                 "written": written,
-                "rows": [r.__dict__ for r in rows],
+                "rows": [{k: None if v != v else v for k, v in r.__dict__.items()} for r in rows],
                 "timings": dict(stages.timings),
             }
 
@@ -546,25 +713,30 @@ def inspect(
 
     try:
         size = tuple(int(v) for v in window_size.lower().split("x"))
+        if len(size) != 2:
+            raise ValueError
     except ValueError:
-        raise UsageError(f"--window-size {window_size!r}: expected WIDTHxHEIGHT") from None
-    report = run_inspect(
-        file,
-        show,
-        color_by,
-        screenshot,
-        size,
-        guides=guides,
-        scalp=scalp,
-        highlight_child=highlight_child,
-        lod=lod,
-    )
+        raise UsageError(f"--window-size {window_size!r}: expected WIDTHxHEIGHT, e.g. 1024x768") from None
+    if not all(16 <= v <= 8192 for v in size):
+        raise UsageError(f"--window-size {window_size}: each side must be 16 to 8192 pixels")
+    with stages.stage("inspect", "reading and drawing"):
+        report = run_inspect(
+            file,
+            show,
+            color_by,
+            screenshot,
+            size,
+            guides=guides,
+            scalp=scalp,
+            highlight_child=highlight_child,
+            lod=lod,
+        )
     if not (quiet or as_json) and screenshot:
         _out.print(f"wrote {screenshot}: layers {', '.join(report.get('layers', []))}", markup=False)
 
     class _Report:
         def to_json(self):
-            return {"ok": True, **report}
+            return {"ok": True, **report, "timings": stages.report_timings()}
 
     return _Report(), EXIT_OK
 

@@ -43,3 +43,10 @@ def location(file: str, prim: str | None = None, attribute: str | None = None) -
         if attribute:
             where += f".{attribute}"
     return where
+
+
+def check_in_range(flag: str, value: float, first: float, last: float, what: str) -> None:
+    """The one rule for frames and levels outside what the data has: a :class:`UsageError` (exit 2)
+    naming the flag, the value and the range, e.g. ``--frame 99: the animation has frames 1 to 24``."""
+    if not (first <= value <= last):
+        raise UsageError(f"{flag} {value:g}: {what} {first:g} to {last:g}")

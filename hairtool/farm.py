@@ -74,8 +74,12 @@ def parse_frames(text: str) -> list[float]:
                     tail, _, s = tail.partition("x")
                     step = float(s)
                 a, b = float(head), float(tail)
-                if b < a or step <= 0:
-                    raise ValueError
+                if b < a:
+                    raise UsageError(
+                        f"--frames {text!r}: the range {part} runs backwards (FIRST-LAST, FIRST <= LAST)"
+                    )
+                if step <= 0:
+                    raise UsageError(f"--frames {text!r}: the step of {part} must be > 0")
                 frames += list(np.arange(a, b + step / 2, step))
             else:
                 frames.append(float(part))
@@ -105,18 +109,18 @@ def _load(baked: str):
     """(interpolator, groom, guide paths): once per worker process and baked file version."""
     key = (os.path.abspath(baked), os.path.getmtime(baked))
     if key not in _WORKER_CACHE:
-        from hairtool.api import load
+        from hairtool.api import _check_bake_guides, _read_bake_file, load
         from hairtool.interpolate import Interpolator
-        from hairtool.usd.bake_io import read_bake
-        from hairtool.usd.read import open_stage
 
-        bake, guide_paths, scalp_paths = read_bake(open_stage(baked), baked)
+        bake, guide_paths, scalp_paths, root = _read_bake_file(baked)
         groom, _ = load(baked, guide_paths, scalp_paths)
+        _check_bake_guides(baked, bake, groom, guide_paths, root)
         _WORKER_CACHE.clear()
         _WORKER_CACHE[key] = (
             Interpolator(bake, groom.guides, bake.recipe, groom.meters_per_unit),
             groom,
             guide_paths,
+            root,
         )
     return _WORKER_CACHE[key]
 
@@ -127,13 +131,13 @@ def run_chunk(baked: str, posed: str, chunk: Chunk, fail_frames: Sequence[float]
     ``fail_frames`` makes the task raise on those frames (for tests of retries and reporting).
     """
     from hairtool.lod import interpolate_levels
-    from hairtool.usd import read_guide_points, write_groom
-    from hairtool.usd.hair_io import write_hair
+    from hairtool.usd import read_guide_points
+    from hairtool.usd.hair_io import write_clip_layer
 
     start = time.perf_counter()
     if any(f in fail_frames for f in chunk.frames):
         raise RuntimeError(f"chunk {chunk.index}: injected failure")
-    interpolator, groom, guide_paths = _load(baked)
+    interpolator, groom, guide_paths, root = _load(baked)
     points = read_guide_points(posed, guide_paths, list(chunk.frames))
     for frame, p in zip(chunk.frames, points, strict=True):
         if p.shape != groom.guides.points.shape:
@@ -142,13 +146,14 @@ def run_chunk(baked: str, posed: str, chunk: Chunk, fail_frames: Sequence[float]
             )
     by_time = dict(zip(chunk.frames, points, strict=True))
     levels = interpolate_levels(interpolator, by_time)
-    root = "/" + guide_paths[0].strip("/").split("/")[0]
     os.makedirs(os.path.dirname(chunk.layer), exist_ok=True)
-    write_groom(
+    write_clip_layer(
         chunk.layer,
-        groom,
-        points_by_time=by_time,
-        extra=lambda stage: write_hair(stage, root, levels, interpolator.recipe["output"]["curve_type"]),
+        root,
+        levels,
+        interpolator.recipe["output"]["curve_type"],
+        groom.up_axis,
+        groom.meters_per_unit,
     )
     return {
         "chunk": chunk.index,
@@ -214,6 +219,25 @@ def _run_tasks(
             cluster.close()
 
 
+def _check_frames(baked: str, posed: str, frames: Sequence[float]) -> None:
+    """Exit 2 where the frames asked for are not in the posed guides' animation (the one rule for
+    frames outside the data, :func:`hairtool.errors.check_in_range`): a frame there would give
+    frozen hair."""
+    from hairtool.api import load
+    from hairtool.errors import check_in_range
+
+    guide_paths = _load(baked)[2]
+    pose, _ = load(posed, guide_paths)
+    if not pose.time_codes:
+        raise UsageError(
+            f"--frames: the guides in {posed} ({', '.join(guide_paths)}) have no time samples; "
+            "--frames needs animated guides (interpolate a static pose without --frames)"
+        )
+    first, last = pose.time_codes[0], pose.time_codes[-1]
+    for frame in (min(frames), max(frames)):
+        check_in_range("--frames", frame, first, last, f"the guides in {posed} are animated from frame")
+
+
 def interpolate_frames(
     baked: str,
     posed: str,
@@ -226,10 +250,22 @@ def interpolate_frames(
     resume: bool = False,
     fail_frames: Sequence[float] = (),
     progress: Callable[[int, int], None] | None = None,
+    flatten: bool = False,
 ) -> FarmReport:
-    """Interpolate ``frames`` of ``posed`` with the bake in ``baked``, chunk by chunk, into ``output``."""
-    from hairtool.usd.clips import stitch_layers
+    """Interpolate ``frames`` of ``posed`` with the bake in ``baked``, chunk by chunk, into ``output``.
 
+    Each chunk layer holds the hair only (hairtool's prim, as in the bake); ``output`` plays them
+    as value clips on that prim and sublayers ``posed`` below them, so it composes over the
+    animation as ``hairtool interpolate`` does (README, "Output"). ``flatten``: the posed layer
+    stack merged into ``output`` (the clips stay clips).
+    """
+    from hairtool.api import _check_not_input
+    from hairtool.usd.clips import stitch_layers
+    from hairtool.usd.output import check_output_path
+
+    output = check_output_path(output)
+    _check_not_input(output, [baked, posed])
+    _check_frames(os.path.abspath(baked), posed, frames)
     start = time.perf_counter()
     report = FarmReport("interpolate", output)
     chunks = plan_chunks(list(frames), chunk, output)
@@ -264,7 +300,12 @@ def interpolate_frames(
     report.chunks.sort(key=lambda r: r["chunk"])
     report.ok = not report.failed
     if report.ok:
-        stitch_layers(output, [c.layer for c in chunks], frames[0], frames[-1])
+        root = _load(os.path.abspath(baked))[3]
+        stitch_layers(output, [c.layer for c in chunks], frames[0], frames[-1], root, base=posed)
+        if flatten:
+            from hairtool.usd.compose import flatten as flatten_layer
+
+            flatten_layer(output, os.path.dirname(output))
     report.seconds = time.perf_counter() - start
     report.per_frame_seconds = report.seconds / max(len(frames), 1)
     return report
@@ -282,8 +323,36 @@ def _bake_task(groom: str, output: str, options: dict) -> dict:
         "ok": True,
         "output": output,
         "children": r.counts["children"],
-        "seconds": round(sum(v for k, v in r.timings.items() if "." not in k), 4),
+        "seconds": round(r.total_seconds, 4),
     }
+
+
+def output_paths(grooms: Sequence[str], out_dir: str) -> list[str]:
+    """``out_dir/<name>.usdc`` per groom, or, where two grooms share a file name, the groom's path
+    below the grooms' common folder.
+
+    ``chars/bear/groom.usda`` and ``chars/cat/groom.usda`` give ``OUT/bear/groom.usdc`` and
+    ``OUT/cat/groom.usdc``; ``a/bear.usda`` and ``b/cat.usda`` give ``OUT/bear.usdc`` and
+    ``OUT/cat.usdc``. Two grooms that still map to one output (``a.usda`` and ``a.usdc`` side by
+    side) are a usage error, before any work.
+    """
+    from hairtool.usd.output import check_output_path
+
+    paths = [os.path.abspath(g) for g in grooms]
+    names = [os.path.splitext(os.path.basename(p))[0] for p in paths]
+    if len(set(names)) < len(names):
+        common = os.path.commonpath([os.path.dirname(p) for p in paths])
+        names = [os.path.splitext(os.path.relpath(p, common))[0] for p in paths]
+    outputs = [os.path.join(os.path.abspath(out_dir), f"{name}.usdc") for name in names]
+    seen: dict[str, str] = {}
+    for groom, out in zip(grooms, outputs, strict=True):
+        if out in seen:
+            raise UsageError(
+                f"{seen[out]} and {groom} would both be baked to {out}; rename one or bake them separately"
+            )
+        seen[out] = groom
+        check_output_path(out)
+    return outputs
 
 
 def bake_many(
@@ -295,9 +364,14 @@ def bake_many(
     options: dict | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> FarmReport:
-    """Bake every groom (one task each) into ``out_dir/<name>.usdc``; failures are reported, not fatal."""
+    """Bake every groom (one task each) into ``out_dir``; failures are reported, not fatal.
+
+    Outputs mirror the grooms' paths below their common folder (:func:`output_paths`), so two
+    grooms of the same file name in different folders never write the same output.
+    """
     start = time.perf_counter()
     report = FarmReport("bake", out_dir)
+    outputs = output_paths(grooms, out_dir)
     os.makedirs(out_dir, exist_ok=True)
     done = [0]
 
@@ -315,20 +389,10 @@ def bake_many(
         if progress:
             progress(done[0], len(grooms))
 
-    tasks = []
-    for i, groom in enumerate(grooms):
-        name = os.path.splitext(os.path.basename(groom))[0]
-        tasks.append(
-            (
-                f"hairtool-bake-{i}",
-                _bake_task,
-                (
-                    os.path.abspath(groom),
-                    os.path.join(os.path.abspath(out_dir), f"{name}.usdc"),
-                    dict(options or {}),
-                ),
-            )
-        )
+    tasks = [
+        (f"hairtool-bake-{i}", _bake_task, (os.path.abspath(groom), target, dict(options or {})))
+        for i, (groom, target) in enumerate(zip(grooms, outputs, strict=True))
+    ]
     report.workers = _run_tasks(tasks, scheduler, workers, on_done)
     report.ok = not report.failed
     report.seconds = time.perf_counter() - start

@@ -8,6 +8,10 @@ Tessellation follows the seed talk (Tariq 2008): guides are evaluated as uniform
 through their control points, with the end points repeated so the strand starts at its root and
 ends at its tip, ``k`` samples per span, tangents from the derivative (the seed's quadratic form).
 The other USD bases go through the same weighted-sum path.  See ``docs/geometry.md``.
+
+The tessellation's vectorized paths serve float32 work (the default compute dtype); float64 work
+goes sample by sample (the same arithmetic, frames equal to rounding), so that what the commands
+compile stays small: each dtype and each of frames / no frames is compiled at its first use only.
 """
 
 from __future__ import annotations
@@ -403,16 +407,18 @@ def tessellate(
     if out is not None:
         _check_out(out, out_offsets, k, dt, frames)
         out_points, out_tangents = out.points, out.tangents
-        out_normals = out.normals if frames else np.empty((0, 3), dtype=dt)
-        out_binormals = out.binormals if frames else np.empty((0, 3), dtype=dt)
+        out_normals = out.normals if frames else None
+        out_binormals = out.binormals if frames else None
     else:
         out_points = np.empty((total, 3), dtype=dt)
         out_tangents = np.empty((total, 3), dtype=dt)
-        out_normals = np.empty((total if frames else 0, 3), dtype=dt)
-        out_binormals = np.empty((total if frames else 0, 3), dtype=dt)
+        out_normals = np.empty((total, 3), dtype=dt) if frames else None
+        out_binormals = np.empty((total, 3), dtype=dt) if frames else None
     if num_curves:
         with _threads_for(total):
-            scratch = _tess.make_scratch(dt)
+            # the vectorized paths for float32 work only (None: every curve by the general path)
+            fast = _FAST_PATH and dt == np.dtype(np.float32)
+            scratch = _tess.make_scratch(dt) if fast else None
             _tess.tessellate_kernel(
                 points,
                 offsets,
@@ -428,8 +434,6 @@ def tessellate(
                 reference,
                 normals_in,
                 _consts(dt),
-                bool(frames),
-                _FAST_PATH,
                 scratch,
                 out_points,
                 out_tangents,

@@ -221,7 +221,9 @@ def write_image(
     except BaseException as exc:
         with contextlib.suppress(OSError):  # e.g. the folder could not be made
             tmp_path.unlink(missing_ok=True)
-        if isinstance(exc, HairtoolError | OSError):
+        if isinstance(exc, OSError):  # a path the user gave: their mistake, exit 2
+            raise UsageError(f"{path}: cannot write the image ({exc.strerror or exc})") from exc
+        if isinstance(exc, HairtoolError):
             raise HairtoolError(f"{path}: cannot write image: {exc}") from exc
         raise
     return path

@@ -43,7 +43,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from hairtool.curves import Basis, Curves, Primvar, Scalp, offsets_from_counts
-from hairtool.errors import HairtoolError, InputError, UsageError
+from hairtool.errors import HairtoolError, InputError, UsageError, check_in_range
 
 if TYPE_CHECKING:  # pragma: no cover
     import pyvista
@@ -54,6 +54,18 @@ if TYPE_CHECKING:  # pragma: no cover
 LAYERS = ("scalp", "density", "guides", "hair", "clumps", "frames", "weights")
 DEFAULT_SHOW = ("guides", "hair", "scalp", "density")
 COLOR_BY = ("guide", "clump", "weight", "lod")
+#: Colour bars: vertical, inside the window with room for their labels (three significant digits,
+#: so a label never runs past the right edge), whatever the window size.
+SCALAR_BAR = {
+    "vertical": True,
+    "position_x": 0.84,
+    "position_y": 0.08,
+    "width": 0.06,
+    "height": 0.5,
+    "fmt": "%.3g",
+    "title_font_size": 14,
+    "label_font_size": 12,
+}
 
 #: The install hint every "pyvista missing" error names.
 VIZ_EXTRA = "pip install 'hairtool[viz]' (from a checkout: pip install -e \".[viz]\")"
@@ -578,7 +590,7 @@ def _check_child(data, child: int) -> None:
         raise UsageError(f"{data.source}: highlight_child needs bake data, which this file does not hold")
     n = data.bake.num_children
     if not 0 <= child < n:
-        raise UsageError(f"highlight_child {child}: the bake has {n} children (0..{n - 1})")
+        raise UsageError(f"--highlight-child {child}: the bake has {n} children (0 to {n - 1})")
 
 
 def _uniform(curves: Curves, name: str, default) -> np.ndarray:
@@ -681,7 +693,7 @@ def make_plotter(
         color_by: ``guide``, ``clump``, ``weight`` or ``lod`` (the hair layer).
         off_screen: render without a window (``plotter.screenshot(...)``).
         highlight_child: a child index to highlight (as picking it would), or None.
-        lod: which LOD level the hair layer shows (clamped to the levels there are).
+        lod: which LOD level the hair layer shows (run_inspect checks it is one the file has).
         window_size: (width, height) pixels.
         guides, scalp, time: prims and time code to read (files only; see ``read_inspect_data``).
         max_glyphs: most root frames / weight fans drawn (an even subset of the children).
@@ -738,7 +750,7 @@ def make_plotter(
                     cmap="viridis",
                     smooth_shading=True,
                     show_scalar_bar=True,
-                    scalar_bar_args={"title": "hairs/unit²", "vertical": True},
+                    scalar_bar_args={"title": "hairs/unit²", **SCALAR_BAR},
                     name="density",
                 )
                 view.layers.append("density")
@@ -771,14 +783,14 @@ def make_plotter(
 
     if "hair" in show:
         if not data.hair:
-            skip("hair", "the file holds no final hair (<root>/hair/lod*): run `hairtool bake`")
+            skip("hair", "the file holds no final hair (<hairtool prim>/hair/lod*): run `hairtool bake`")
         else:
             level = data.hair[min(max(view.lod, 0), len(data.hair) - 1)]
             name, values, kwargs = _hair_colors(data, level, color_by)
             coarsest = kwargs.pop("coarsest", None)
             kwargs.setdefault("show_scalar_bar", False)
             if kwargs.get("show_scalar_bar"):
-                kwargs["scalar_bar_args"] = {"title": name, "vertical": True, "position_x": 0.05}
+                kwargs["scalar_bar_args"] = {"title": name, **SCALAR_BAR, "position_x": 0.05}
             poly = curves_to_polydata(level, cell_data={name: values})
             plotter.add_mesh(
                 poly, scalars=name, preference="cell", line_width=1, lighting=False, name="hair", **kwargs
@@ -946,7 +958,15 @@ def run_inspect(
         )
     from hairtool.usd.inspect_io import read_inspect_data
 
+    if off_screen:
+        from hairtool.paths import check_writable
+
+        check_writable(screenshot, "--screenshot", (".png",), "a PNG screenshot")
     data = read_inspect_data(path, guides, scalp, time=time)
+    if data.hair:
+        check_in_range("--lod", lod, 0, len(data.hair) - 1, f"{os.fspath(path)} has LOD levels")
+    elif lod:
+        raise UsageError(f"--lod {lod}: {os.fspath(path)} holds no final hair (no LOD levels)")
     if off_screen and not has_display():
         offscreen_backend()  # a clear error instead of a crash where VTK finds no OpenGL
     plotter = make_plotter(
@@ -976,9 +996,7 @@ def run_inspect(
     }
     if off_screen:
         out = os.fspath(screenshot)
-        parent = os.path.dirname(os.path.abspath(out))
-        if not os.path.isdir(parent):
-            raise InputError(f"{out}: the folder {parent} does not exist")
+        os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
         image = plotter.screenshot(out, return_img=True)
         result["screenshot"] = out
         result["image"] = image_stats(image)

@@ -2,14 +2,34 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from hairtool.bake import Bake
 from hairtool.curves import Primvar
 from hairtool.interpolate import Interpolator
+
+
+@dataclass
+class HairLevel:
+    """One LOD level: points (N, S, 3) or {time: (N, S, 3)}, widths (N, S), uniform primvars."""
+
+    points: np.ndarray | Mapping[float, np.ndarray]
+    widths: np.ndarray
+    distance: float = 0.0
+    primvars: dict[str, Primvar] = field(default_factory=dict)
+
+
+@dataclass
+class LevelSource:
+    """One LOD level made on demand: ``make(start, stop)`` is the :class:`HairLevel` of its
+    children ``start:stop`` (in the level's order), so a writer can hold one chunk at a time."""
+
+    num_children: int
+    distance: float
+    make: Callable[[int, int], HairLevel]
 
 
 @dataclass(frozen=True)
@@ -61,9 +81,7 @@ def interpolate_levels(
     interpolator: Interpolator,
     guide_points_by_time: Mapping[float, np.ndarray] | None = None,
 ):
-    """All LOD levels as :class:`hairtool.usd.hair_io.HairLevel`, static or per time code."""
-    from hairtool.usd.hair_io import HairLevel
-
+    """All LOD levels as :class:`HairLevel`, static or per time code."""
     bake, recipe = interpolator.bake, interpolator.recipe
     levels = []
     for plan in plan_levels(bake, recipe):

@@ -16,6 +16,7 @@ class Stages:
 
     def __init__(self, show: bool = True) -> None:
         self.timings: dict[str, float] = {}
+        self.started = time.perf_counter()
         self._console = Console(stderr=True)
         self._show = show and sys.stderr.isatty()
         self._progress: Progress | None = None
@@ -35,6 +36,16 @@ class Stages:
     def __exit__(self, *exc) -> None:
         if self._progress is not None:
             self._progress.stop()
+
+    @property
+    def elapsed(self) -> float:
+        """Wall time since these stages were made (the command's total)."""
+        return time.perf_counter() - self.started
+
+    def report_timings(self) -> dict[str, float]:
+        """The stage timings and ``total``, the command's wall time (nested ``a.b`` stages are
+        parts of ``a``: adding every value would count them twice)."""
+        return {**self.timings, "total": self.elapsed}
 
     @contextlib.contextmanager
     def stage(self, name: str, description: str | None = None) -> Iterator[None]:

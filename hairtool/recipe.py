@@ -37,7 +37,7 @@ from typing import Any, Literal
 import jsonschema
 from jsonschema.protocols import Validator
 
-from hairtool.errors import InputError, UsageError
+from hairtool.errors import EXIT_USAGE, InputError, UsageError
 from hairtool.resources import schemas_dir
 
 #: Where the schema lives (the repository's ``schemas/`` folder, or its copy in a wheel).
@@ -53,7 +53,9 @@ _ITEMS = "[]"  # path element standing for "every item of this array" in schema 
 
 
 class RecipeError(InputError):
-    """The recipe is unreadable or breaks a rule (exit 3). ``issues`` holds one :class:`RecipeIssue` each."""
+    """The recipe is unreadable or breaks a rule (exit 3; exit 2 where every broken rule comes from a
+    flag: ``--set``, ``--children``, ``--seed``, a Python override). ``issues`` holds one
+    :class:`RecipeIssue` each."""
 
 
 @dataclass(frozen=True)
@@ -280,6 +282,7 @@ class Output:
     points_per_child: int = _default("output", "points_per_child")
     float64: bool = _default("output", "float64")
     chunk_children: int = _default("output", "chunk_children")
+    prim: str = _default("output", "prim")
 
 
 @_table_of("lod", _ITEMS)
@@ -298,7 +301,9 @@ class LodLevel:
 @_table_of("preview")
 @dataclass(frozen=True)
 class Preview:
-    """``[preview]``: the preview render."""
+    """``[preview]``: the preview render of the bake. ``hairtool preview`` reads it from the recipe the
+    bake recorded (flags and ``--set`` over it, it over the defaults; ``--resolution`` over the stage's
+    ``UsdRender.Settings`` over it), through the preview's own checks (docs/preview.md, "Settings")."""
 
     resolution: tuple[int, int] = _default("preview", "resolution")  # pixels (width, height)
     samples: int = _default("preview", "samples")  # n: n × n samples per pixel
@@ -449,7 +454,9 @@ _KEY_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_-]*(\.([A-Za-z_][A-Za-z0-9_-]*|[0-9]+
 
 def _raise_set(text: str, why: str) -> None:
     message = f"--set {text!r}: {why}"
-    raise RecipeError(message, [RecipeIssue("--set", "", "set-syntax", message, text)])
+    error = RecipeError(message, [RecipeIssue("--set", "", "set-syntax", message, text)])
+    error.exit_code = EXIT_USAGE  # a malformed flag: a usage error, not a bad recipe file
+    raise error
 
 
 def _plain(value: Any) -> Any:
@@ -472,9 +479,11 @@ def _apply_override(raw: dict, key: str, value: Any, source: str) -> KeyPath:
 
     def fail(why: str) -> None:
         message = f"{source}: override {key!r}: {why}"
-        raise RecipeError(
+        error = RecipeError(
             message, [RecipeIssue(source, "", "override-key", f"override {key!r}: {why}", value)]
         )
+        error.exit_code = EXIT_USAGE  # a flag's key: a usage error
+        raise error
 
     if not isinstance(key, str) or not _KEY_RE.fullmatch(key):
         fail("is not a dotted key such as 'children.count'")
@@ -548,10 +557,12 @@ def _raise(issues: list[tuple], source: str, override_paths: list[KeyPath]) -> N
         return (head, tuple(f"{p:09d}" if isinstance(p, int) else p for p in path[1:]), issue[2])
 
     found = []
+    from_flags = True  # every issue comes from a flag or --set: a usage error (exit 2)
     for path, rule, message, value in sorted(issues, key=sort_key):
         origin = next((p for p in override_paths if _prefix(p, path) or _prefix(path, p)), None)
         if origin is not None:
             message += f" (from override {'.'.join(str(p) for p in origin)})"
+        from_flags = from_flags and origin is not None
         found.append(
             RecipeIssue(source, _key_text(path[:-1] if rule == "unknown-key" else path), rule, message, value)
         )
@@ -561,7 +572,10 @@ def _raise(issues: list[tuple], source: str, override_paths: list[KeyPath]) -> N
         if len(lines) == 1
         else f"{source}: {len(lines)} errors in the recipe:\n  " + "\n  ".join(lines)
     )
-    raise RecipeError(text, found)
+    error = RecipeError(text, found)
+    if from_flags and found:
+        error.exit_code = EXIT_USAGE
+    raise error
 
 
 def _prefix(short: KeyPath, long: KeyPath) -> bool:

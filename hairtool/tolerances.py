@@ -6,8 +6,10 @@ centimetres and the same groom in metres give the same findings.
 """
 
 #: A strand (or segment) shorter than this fraction of the groom size is "zero-length"; float32 rounding
-#: of coordinates around 1e5 is ~1e-2 absolute, i.e. ~1e-7 of a 1e5-sized groom, so 1e-6 is
-#: above rounding noise and far below any real hair (3 microns on a 30 cm head).
+#: of coordinates around 1e5 is ~1e-2 absolute, i.e. ~1e-7 of a 1e5-sized groom, so 1e-5 is
+#: above rounding noise and far below any real hair (3 microns on a 30 cm head). Segments are
+#: measured on the points as authored (world space), so the end points that reading a pinned curve
+#: repeats are never "zero-length segments" (``hairtool.validate._check_segments``).
 ZERO_LENGTH_REL = 1e-5
 
 #: A strand shorter than this fraction of the *median* strand length is "near-zero": the

@@ -3,7 +3,8 @@
 Two layers:
 
 * :func:`check_raw` on the values as authored (counts, sizes, NaN/inf, vertices per basis):
-  an error here means the prim cannot be read at all;
+  an error here means the prim cannot be read at all; also the zero-length segments as authored
+  (not those that normalization adds to pinned and periodic curves);
 * :func:`check_groom` on the normalized groom (zero-length, near-zero and duplicated guides,
   roots off or inside the scalp, degenerate scalp triangles, missing UVs).
 
@@ -56,6 +57,17 @@ class Finding:
         return asdict(self)
 
 
+def plural(count: int, noun: str, nouns: str | None = None) -> str:
+    """``1 root``, ``2 roots``: a count with its noun in the right number (``nouns``: irregular plural)."""
+    count = int(count)
+    return f"{count} {noun if count == 1 else nouns or noun + 's'}"
+
+
+def _verb(count: int, singular: str, plural_form: str) -> str:
+    """The verb form that agrees with ``count`` (``has``/``have``, ``lies``/``lie``)."""
+    return singular if int(count) == 1 else plural_form
+
+
 def _examples(mask_or_index: np.ndarray) -> list[int]:
     idx = np.flatnonzero(mask_or_index) if mask_or_index.dtype == bool else mask_or_index
     return [int(i) for i in idx[: tol.MAX_EXAMPLES]]
@@ -63,11 +75,21 @@ def _examples(mask_or_index: np.ndarray) -> list[int]:
 
 def raise_on_errors(file: str, findings: list[Finding], strict: bool = False) -> None:
     """Raise :class:`InputError` listing every error (and warning, when strict)."""
-    bad = [f for f in findings if f.severity == ERROR or (strict and f.severity == WARNING)]
+    bad = failing(findings, strict)
     if bad:
         lines = "\n  ".join(str(f) for f in bad)
-        kind = "error" if any(f.severity == ERROR for f in bad) else "warning (--strict)"
-        raise InputError(f"{file}: {len(bad)} validation {kind}(s):\n  {lines}", issues=findings)
+        errors = sum(f.severity == ERROR for f in bad)
+        warnings = len(bad) - errors
+        what = [plural(errors, "validation error")] if errors else []
+        if warnings:
+            noun = "warning" if errors else "validation warning"
+            what.append(f"{plural(warnings, noun)} (failing with --strict)")
+        raise InputError(f"{file}: {' and '.join(what)}:\n  {lines}", issues=findings)
+
+
+def failing(findings: list[Finding], strict: bool = False) -> list[Finding]:
+    """The findings that fail a command: every error, and every warning with ``--strict``."""
+    return [f for f in findings if f.severity == ERROR or (strict and f.severity == WARNING)]
 
 
 # ------------------------------------------------------------------------------ raw values
@@ -78,6 +100,8 @@ def check_raw(file: str, raw_curves: list, raw_meshes: list) -> list[Finding]:
     findings: list[Finding] = []
     for raw in raw_curves:
         findings += _check_raw_curves(file, raw)
+    if not any(f.severity == ERROR for f in findings):  # else the groom is not read: no geometry
+        findings += _check_segments(raw_curves)
     for raw in raw_meshes:
         findings += _check_raw_mesh(file, raw)
     for f in findings:
@@ -108,7 +132,7 @@ def _check_raw_curves(file: str, raw) -> list[Finding]:
             ERROR,
             "counts-non-negative",
             "curveVertexCounts",
-            f"has {negative.sum()} negative entries",
+            f"has {plural(negative.sum(), 'negative entry', 'negative entries')}",
             int(negative.sum()),
             _examples(negative),
         )
@@ -119,7 +143,7 @@ def _check_raw_curves(file: str, raw) -> list[Finding]:
             ERROR,
             "counts-match-points",
             "curveVertexCounts",
-            f"sums to {total} but points has {len(raw.points)} entries",
+            f"sums to {total} but points has {plural(len(raw.points), 'entry', 'entries')}",
         )
         return out
     bad_points = ~np.isfinite(raw.points).all(axis=1)
@@ -130,7 +154,8 @@ def _check_raw_curves(file: str, raw) -> list[Finding]:
             ERROR,
             "points-finite",
             "points",
-            f"has {bad_points.sum()} NaN/inf points in {len(curves_hit)} curves (curve indices shown)",
+            f"has {plural(bad_points.sum(), 'NaN/inf point')} in {plural(len(curves_hit), 'curve')} "
+            "(curve indices shown)",
             int(bad_points.sum()),
             _examples(curves_hit),
         )
@@ -141,7 +166,8 @@ def _check_raw_curves(file: str, raw) -> list[Finding]:
             ERROR,
             "vertices-for-basis",
             "curveVertexCounts",
-            f"{short.sum()} curves have fewer than the {need} vertices a {raw.wrap} "
+            f"{plural(short.sum(), 'curve')} {_verb(short.sum(), 'has', 'have')} fewer than the {need} "
+            f"vertices a {raw.wrap} "
             f"{raw.curve_type} {raw.basis if raw.curve_type == 'cubic' else ''} curve needs".replace(
                 "  ", " "
             ),
@@ -156,7 +182,8 @@ def _check_raw_curves(file: str, raw) -> list[Finding]:
                 ERROR,
                 "bezier-vstep",
                 "curveVertexCounts",
-                f"{bad.sum()} bezier curves do not have {rule} vertices (vstep 3)",
+                f"{plural(bad.sum(), 'bezier curve')} {_verb(bad.sum(), 'does', 'do')} not have {rule} "
+                "vertices (vstep 3)",
                 int(bad.sum()),
                 _examples(bad),
             )
@@ -173,26 +200,31 @@ def _check_raw_curves(file: str, raw) -> list[Finding]:
                 ERROR,
                 "widths-count",
                 "widths",
-                f"has {len(raw.widths)} values but {interp} interpolation over "
-                f"{len(counts)} curves / {total} points needs {n_expected}",
+                f"has {plural(len(raw.widths), 'value')} but {interp} interpolation over "
+                f"{plural(len(counts), 'curve')} / {plural(total, 'point')} needs {n_expected}",
             )
         else:
             w = raw.widths
             if not np.isfinite(w).all():
-                add(ERROR, "widths-finite", "widths", f"has {(~np.isfinite(w)).sum()} NaN/inf values")
+                add(
+                    ERROR,
+                    "widths-finite",
+                    "widths",
+                    f"has {plural((~np.isfinite(w)).sum(), 'NaN/inf value')}",
+                )
             elif (w < 0).any():
                 add(
                     ERROR,
                     "widths-non-negative",
                     "widths",
-                    f"has {(w < 0).sum()} negative values (min {w.min():g}); widths are diameters",
+                    f"has {plural((w < 0).sum(), 'negative value')} (min {w.min():g}); widths are diameters",
                 )
             elif (w == 0).any():
                 add(
                     WARNING,
                     "widths-positive",
                     "widths",
-                    f"has {(w == 0).sum()} zero values: invisible hair",
+                    f"has {plural((w == 0).sum(), 'zero value')}: invisible hair",
                     int((w == 0).sum()),
                 )
         if raw.wrap == "pinned" and interp == "varying":
@@ -217,11 +249,86 @@ def _check_raw_curves(file: str, raw) -> list[Finding]:
                 WARNING,
                 "primvar-count",
                 attr,
-                f"has {len(pv.values)} values but {pv.interpolation} needs {n_expected}: not carried",
+                f"has {plural(len(pv.values), 'value')} but {pv.interpolation} needs {n_expected}: "
+                "not carried",
             )
             del raw.primvars[name]
         elif pv.values.dtype.kind == "f" and not np.isfinite(pv.values).all():
             add(WARNING, "primvar-finite", attr, "has NaN/inf values: carried as they are")
+    return out
+
+
+def _check_segments(raw_curves: list) -> list[Finding]:
+    """Zero-length segments (repeated points) in the points as authored, in world space.
+
+    Checked here, on the authored values, and not on the normalized groom: normalization repeats a
+    pinned curve's end points (twice more for a B-spline, once for a Catmull-Rom) and appends a
+    periodic curve's first points (:func:`hairtool.normalize.expansion_index`), which makes zero-length
+    segments (or copies of authored ones) that are not in the data. A periodic curve's closing
+    segment (last point to first) is checked: a periodic curve that repeats its first point at its end
+    has a real repeated point. Strands of zero length as a whole are ``strand-length`` warnings, not
+    counted here. The tolerance is :data:`tolerances.ZERO_LENGTH_REL` of the groom size (the diagonal
+    of every prim's world-space bounding box, as :attr:`hairtool.curves.Groom.size`).
+    """
+    from hairtool.kernels.reduce import finite_bounds
+
+    out: list[Finding] = []
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    linear = []
+    for raw in raw_curves:
+        m3 = np.asarray(raw.world_from_local[:3, :3], dtype=np.float64)
+        linear.append(None if np.array_equal(m3, np.eye(3)) else m3.astype(np.float32))
+        if len(raw.points) == 0:
+            continue
+        if np.count_nonzero(m3 - np.diag(np.diag(m3))) == 0:  # scale and translation: the box's corners
+            box = np.stack(finite_bounds(np.ascontiguousarray(raw.points))[:2]) * np.diag(m3)
+        else:
+            box = raw.points.astype(np.float64) @ m3
+        box = box + raw.world_from_local[3, :3]
+        lo, hi = np.minimum(lo, box.min(axis=0)), np.maximum(hi, box.max(axis=0))
+    if not np.isfinite(lo).all():
+        return out
+    limit = tol.ZERO_LENGTH_REL * float(np.linalg.norm(hi - lo))
+    for raw, m3 in zip(raw_curves, linear, strict=True):
+        counts = raw.counts
+        if len(counts) == 0 or counts.min() < 2:
+            continue
+        offsets = np.concatenate([[0], np.cumsum(counts)])
+        tips = offsets[1:-1] - 1  # the step from one curve's tip to the next root: no segment
+        d = np.diff(raw.points, axis=0)
+        if m3 is not None:
+            d = d @ m3
+        squared = np.einsum("ij,ij->i", d, d)
+        del d
+        squared[tips] = np.inf
+        short = np.flatnonzero(squared <= limit * limit)
+        closing = None
+        if raw.wrap == "periodic":  # the closing segment, last point to first
+            closing = raw.points[offsets[1:] - 1] - raw.points[offsets[:-1]]
+            closing = np.flatnonzero(np.linalg.norm(closing if m3 is None else closing @ m3, axis=1) <= limit)
+        if not len(short) and (closing is None or not len(closing)):
+            continue
+        seg = np.sqrt(squared)
+        seg[tips] = 0.0
+        zero_strand = np.add.reduceat(seg, offsets[:-1]) <= limit  # strand-length's, not counted here
+        short_curves = np.searchsorted(offsets, short, side="right") - 1
+        if closing is not None:
+            short_curves = np.concatenate([short_curves, closing])
+        short_curves = short_curves[~zero_strand[short_curves]]
+        if len(short_curves):
+            strands = np.unique(short_curves)
+            out.append(
+                Finding(
+                    INFO,
+                    "segment-length",
+                    raw.path,
+                    "points",
+                    f"{plural(len(short_curves), 'zero-length segment')} (repeated points) in "
+                    f"{plural(len(strands), 'strand')}",
+                    len(short_curves),
+                    _examples(strands),
+                )
+            )
     return out
 
 
@@ -241,7 +348,7 @@ def _check_raw_mesh(file: str, raw) -> list[Finding]:
             ERROR,
             "face-counts-match-indices",
             "faceVertexCounts",
-            f"sums to {int(fc.sum())} but faceVertexIndices has {len(fi)} entries",
+            f"sums to {int(fc.sum())} but faceVertexIndices has {plural(len(fi), 'entry', 'entries')}",
         )
         return out
     if len(fi) and (fi.min() < 0 or fi.max() >= len(raw.points)):
@@ -250,7 +357,7 @@ def _check_raw_mesh(file: str, raw) -> list[Finding]:
             ERROR,
             "indices-in-range",
             "faceVertexIndices",
-            f"has {bad.sum()} entries outside 0..{len(raw.points) - 1}",
+            f"has {plural(bad.sum(), 'entry', 'entries')} outside 0..{len(raw.points) - 1}",
             int(bad.sum()),
             _examples(bad),
         )
@@ -261,7 +368,7 @@ def _check_raw_mesh(file: str, raw) -> list[Finding]:
             ERROR,
             "points-finite",
             "points",
-            f"has {bad.sum()} NaN/inf points",
+            f"has {plural(bad.sum(), 'NaN/inf point')}",
             int(bad.sum()),
             _examples(bad),
         )
@@ -271,7 +378,8 @@ def _check_raw_mesh(file: str, raw) -> list[Finding]:
             WARNING,
             "faces-have-3-vertices",
             "faceVertexCounts",
-            f"{small.sum()} faces have fewer than 3 vertices: skipped",
+            f"{plural(small.sum(), 'face')} {_verb(small.sum(), 'has', 'have')} fewer than 3 vertices: "
+            "skipped",
             int(small.sum()),
             _examples(small),
         )
@@ -289,7 +397,8 @@ def _check_raw_mesh(file: str, raw) -> list[Finding]:
                 WARNING,
                 "primvar-count",
                 f"primvars:{name}",
-                f"has {len(pv.values)} values, which does not fit {pv.interpolation} interpolation: "
+                f"has {plural(len(pv.values), 'value')}, which {_verb(len(pv.values), 'does', 'do')} not fit "
+                f"{pv.interpolation} interpolation: "
                 "not carried",
             )
             del raw.primvars[name]
@@ -306,7 +415,7 @@ def _check_raw_mesh(file: str, raw) -> list[Finding]:
                 ERROR,
                 f"{attr.split(':')[-1]}-count",
                 attr,
-                f"has {len(values)} values but {interp} interpolation needs {sizes[interp]}",
+                f"has {plural(len(values), 'value')} but {interp} interpolation needs {sizes[interp]}",
             )
         elif not np.isfinite(values).all():
             add(ERROR, "values-finite", attr, "has NaN/inf values")
@@ -331,8 +440,9 @@ def _local(curves: Curves, g: int, global_idx: np.ndarray) -> list[int]:
     return [int(i) - first for i in global_idx[: tol.MAX_EXAMPLES]]
 
 
-def check_groom(file: str, groom: Groom) -> list[Finding]:
-    """Geometric findings on a normalized groom (all warnings or infos)."""
+def check_groom(file: str, groom: Groom, scalp_uvs: dict[str, bool] | None = None) -> list[Finding]:
+    """Geometric findings on a normalized groom (all warnings or infos). ``scalp_uvs``: which scalp
+    meshes author UVs (the normalized scalp has UVs only where all do)."""
     out: list[Finding] = []
     curves = groom.guides
     size = groom.size
@@ -348,7 +458,7 @@ def check_groom(file: str, groom: Groom) -> list[Finding]:
                         rule,
                         name,
                         attr,
-                        message.format(n=len(hit)),
+                        message(len(hit)),
                         len(hit),
                         _local(curves, g, hit),
                         file,
@@ -356,48 +466,33 @@ def check_groom(file: str, groom: Groom) -> list[Finding]:
                 )
 
     zero = lengths <= tol.ZERO_LENGTH_REL * size
-    per_group("strand-length", "points", zero, "{n} strands have zero length (all their points coincide)")
-    # zero-length segments inside strands that are not zero-length as a whole
-    d = np.diff(curves.points, axis=0)
-    seg = np.sqrt(np.einsum("ij,ij->i", d, d))
-    inner = np.ones(len(seg), dtype=bool)
-    inner[curves.offsets[1:-1] - 1] = False  # the step from one curve's tip to the next root
-    curve_of_seg = (
-        np.repeat(np.arange(curves.num_curves), curves.counts)[:-1] if len(seg) else seg.astype(int)
+    per_group(
+        "strand-length",
+        "points",
+        zero,
+        lambda n: (
+            f"{plural(n, 'strand')} {_verb(n, 'has', 'have')} zero length "
+            f"(all {_verb(n, 'its', 'their')} points coincide)"
+        ),
     )
-    short_seg = inner & (seg <= tol.ZERO_LENGTH_REL * size) & ~zero[curve_of_seg] if len(seg) else inner
-    if short_seg.any():
-        hit_curves = np.zeros(curves.num_curves, dtype=bool)
-        hit_curves[curve_of_seg[short_seg]] = True
-        for g, name in enumerate(curves.group_names):
-            sel = short_seg & (curves.group_ids[curve_of_seg] == g)
-            if sel.any():
-                strands = np.flatnonzero(hit_curves & (curves.group_ids == g))
-                out.append(
-                    Finding(
-                        INFO,
-                        "segment-length",
-                        name,
-                        "points",
-                        f"{sel.sum()} zero-length segments (repeated points) in {len(strands)} strands",
-                        int(sel.sum()),
-                        _local(curves, g, strands),
-                        file,
-                    )
-                )
     median = float(np.median(lengths[~zero])) if (~zero).any() else 0.0
     near = ~zero & (lengths < tol.NEAR_ZERO_LENGTH_REL * median)
     per_group(
         "strand-length",
         "points",
         near,
-        f"{{n}} strands are shorter than {tol.NEAR_ZERO_LENGTH_REL:.0%} of the median length {median:.4g}",
+        lambda n: (
+            f"{plural(n, 'strand')} {_verb(n, 'is', 'are')} shorter than "
+            f"{tol.NEAR_ZERO_LENGTH_REL:.0%} of the median length {median:.4g}"
+        ),
     )
     per_group(
         "duplicate-guides",
         "points",
         _duplicates(curves, tol.DUPLICATE_REL * size),
-        "{n} strands duplicate an earlier strand (same points)",
+        lambda n: (
+            f"{plural(n, 'strand')} {_verb(n, 'duplicates', 'duplicate')} an earlier strand (same points)"
+        ),
     )
     # float32 resolution at these coordinates against the strand lengths
     finite = curves.points[np.isfinite(curves.points).all(axis=1)]
@@ -427,7 +522,7 @@ def check_groom(file: str, groom: Groom) -> list[Finding]:
             )
         )
     else:
-        out += _check_scalp(file, groom, size)
+        out += _check_scalp(file, groom, size, scalp_uvs or {})
     return out
 
 
@@ -456,7 +551,7 @@ def _duplicates(curves: Curves, eps: float) -> np.ndarray:
     return dup
 
 
-def _check_scalp(file: str, groom: Groom, size: float) -> list[Finding]:
+def _check_scalp(file: str, groom: Groom, size: float, scalp_uvs: dict[str, bool]) -> list[Finding]:
     from hairtool.spatial import ScalpLocator
 
     out: list[Finding] = []
@@ -475,13 +570,14 @@ def _check_scalp(file: str, groom: Groom, size: float) -> list[Finding]:
                     "scalp-triangle-area",
                     name,
                     "faceVertexIndices",
-                    f"{degenerate.sum()} triangles (from {len(faces)} faces) have zero area",
+                    f"{plural(degenerate.sum(), 'triangle')} (from {plural(len(faces), 'face')}) "
+                    f"{_verb(degenerate.sum(), 'has', 'have')} zero area",
                     int(degenerate.sum()),
                     _examples(faces),
                     file,
                 )
             )
-        if scalp.uvs is None:
+        if scalp.uvs is None and not scalp_uvs.get(name, False):
             out.append(
                 Finding(
                     INFO,
@@ -489,6 +585,17 @@ def _check_scalp(file: str, groom: Groom, size: float) -> list[Finding]:
                     name,
                     "primvars:st",
                     "has no UVs: density maps are baked per face",
+                    file=file,
+                )
+            )
+        elif scalp.uvs is None:
+            out.append(
+                Finding(
+                    INFO,
+                    "scalp-uvs",
+                    name,
+                    "primvars:st",
+                    "has UVs but another scalp mesh has none: density maps are baked per face",
                     file=file,
                 )
             )
@@ -501,8 +608,8 @@ def _check_scalp(file: str, groom: Groom, size: float) -> list[Finding]:
     index = np.flatnonzero(nonempty)[finite]
     limit = tol.ROOT_OFF_SCALP_REL * size
     for rule, mask, what in (
-        ("root-on-scalp", hit.signed_distance > limit, "lie off the scalp (outside)"),
-        ("root-not-inside-scalp", hit.signed_distance < -limit, "lie inside the scalp (behind the surface)"),
+        ("root-on-scalp", hit.signed_distance > limit, "off the scalp (outside its surface)"),
+        ("root-inside-scalp", hit.signed_distance < -limit, "inside the scalp (behind its surface)"),
     ):
         for g, name in enumerate(curves.group_names):
             sel = mask & (curves.group_ids[index] == g)
@@ -514,7 +621,8 @@ def _check_scalp(file: str, groom: Groom, size: float) -> list[Finding]:
                         rule,
                         name,
                         "points",
-                        f"{sel.sum()} roots {what} by more than {limit:.3g} "
+                        f"{plural(sel.sum(), 'root')} {_verb(sel.sum(), 'lies', 'lie')} {what} "
+                        f"by more than {limit:.3g} "
                         f"({tol.ROOT_OFF_SCALP_REL:.0%} of the groom size); "
                         f"distance median {np.median(d):.3g}, max {d.max():.3g}",
                         int(sel.sum()),

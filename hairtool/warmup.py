@@ -1,20 +1,24 @@
 """``hairtool warmup``: compile (or load) the numba kernels that ``bake`` and ``preview`` use, once.
 
-A fresh install compiles hairtool's kernels at their first use: on 2 cores about 70 s for the first
-``bake`` and 2 to 2.5 minutes for the first ``preview``. Numba caches what it compiles (beside the
-installed modules, or under ``NUMBA_CACHE_DIR``), so later processes load the kernels in about a
-second. On a farm every fresh machine or container would pay the compile again; run
-``hairtool warmup`` once where the environment or image is built instead.
+A fresh install compiles hairtool's kernels at their first use (the first ``bake`` and the first
+``preview`` each take some tens of seconds on 2 cores: docs/benchmarks.md, "Cold start"). Numba
+caches what it compiles (in the folder :func:`hairtool.cache.cache_dir` names: beside the installed
+modules, under ``NUMBA_CACHE_DIR`` where set, else in the user's cache folder), so later processes
+load the kernels in about a second. On a farm every fresh machine or container would pay the
+compile again; run ``hairtool warmup`` once where the environment or image is built instead.
 
 It bakes and previews a small generated groom through the same code as the commands: the groom is
 written to USD and read back (float32 points, int32 counts, as any groom), baked with clumps,
 deviations and three LOD levels, and rendered opaque (alpha to coverage, shadows, SSAA) and
-translucent (k-buffer, absorption) to PNG and EXR with its AOVs. Options that change array types
+translucent (k-buffer, absorption) to PNG and EXR with its AOVs. On two cores or more the bake runs
+in a second process while this one compiles the preview's kernels on the same groom drawn as hair
+(:func:`hair_groom`); the previews of the bake then load them. Options that change array types
 (``output.float64 = true``) compile their own kernels at their first use.
 
 Numba's cache is keyed by the CPU model and features it was compiled on: a cache built on one
 machine is used only on machines with the same CPU (numba ignores it elsewhere and compiles again).
-Farms with mixed CPUs can set ``NUMBA_CPU_NAME=generic`` for the warmup and the jobs alike.
+Farms with mixed CPUs can set ``NUMBA_CPU_NAME=generic`` for the warmup and the jobs alike (the
+cache folder's name carries the CPU, so both kinds can sit side by side).
 """
 
 from __future__ import annotations
@@ -108,57 +112,118 @@ def warmup_groom(rings: int = 8, segments: int = 24) -> Groom:
     return Groom(guides=guides, scalp=scalp, up_axis="Y", meters_per_unit=0.01, source="")
 
 
-def warmup(workdir: str | os.PathLike | None = None) -> dict:
+def hair_groom() -> Groom:
+    """:func:`warmup_groom` with its guides made like the hair a bake writes (cubic B-splines): a
+    preview of it compiles the kernels a preview of a bake uses, without a bake."""
+    groom = warmup_groom()
+    g = groom.guides
+    hair = Curves(
+        points=g.points,
+        counts=g.counts,
+        basis=np.full(g.num_curves, Basis.BSPLINE, np.int8),
+        widths=g.widths,
+        group_names=("/Groom/hair",),
+    )
+    return Groom(guides=hair, scalp=groom.scalp, up_axis="Y", meters_per_unit=0.01, source="")
+
+
+def _job(jobs: list, name: str, run) -> None:
+    """Run one job and append its time and the kernel signatures it compiled and loaded."""
+    before = kernel_cache_stats()
+    t0 = time.perf_counter()
+    run()
+    after = kernel_cache_stats()
+    jobs.append(
+        {
+            "job": name,
+            "seconds": round(time.perf_counter() - t0, 3),
+            "compiled": after["compiled"] - before["compiled"],
+            "loaded": after["loaded"] - before["loaded"],
+        }
+    )
+
+
+#: The bake jobs, in a process of their own (:func:`warmup`); prints their reports as JSON.
+_BAKE_JOBS = "from hairtool.warmup import _bake_jobs; _bake_jobs()"
+
+
+def _bake_jobs() -> None:
+    import json
+    import sys
+
+    from hairtool import api
+    from hairtool.usd import write_groom
+
+    groom_path, recipe_path, baked = sys.argv[1:4]
+    jobs: list = []
+    _job(jobs, "write groom", lambda: write_groom(groom_path, warmup_groom()))
+    _job(jobs, "bake", lambda: api.bake(groom_path, baked, recipe_path=recipe_path))
+    print(json.dumps(jobs))
+
+
+def warmup(workdir: str | os.PathLike | None = None, *, parallel: bool | None = None) -> dict:
     """Run every job of the warmup (see the module doc) and return what each took, in seconds, with
-    the number of kernel signatures numba compiled and loaded from its cache during it."""
+    the number of kernel signatures numba compiled and loaded from its cache during it.
+
+    With ``parallel`` (default: where there are two cores or more) the bake runs in a second process
+    while this one compiles the preview's kernels by previewing :func:`hair_groom` (numba compiles
+    on one core: two processes halve the wait); the previews of the bake then load them."""
+    import json
+    import subprocess
+    import sys
+
     from hairtool import api
     from hairtool.preview.render import preview
     from hairtool.preview.scene import PreviewSettings
     from hairtool.usd import write_groom
 
-    jobs = []
+    if parallel is None:
+        parallel = (os.cpu_count() or 1) >= 2
+    jobs: list = []
+    t_start = time.perf_counter()
+    size = (160, 120)
+    opaque = PreviewSettings(hair_opacity=1.0)
+    translucent = PreviewSettings(hair_opacity=0.6, aovs=("depth", "shadow"))
     with tempfile.TemporaryDirectory(dir=workdir) as tmp:
         groom_path = os.path.join(tmp, "warmup_groom.usda")
         recipe_path = os.path.join(tmp, "warmup_recipe.toml")
         baked = os.path.join(tmp, "warmup_baked.usdc")
         with open(recipe_path, "w") as f:
             f.write(RECIPE)
-
-        def job(name, run):
-            before = kernel_cache_stats()
-            t0 = time.perf_counter()
-            run()
-            after = kernel_cache_stats()
-            jobs.append(
-                {
-                    "job": name,
-                    "seconds": round(time.perf_counter() - t0, 3),
-                    "compiled": after["compiled"] - before["compiled"],
-                    "loaded": after["loaded"] - before["loaded"],
-                }
+        if parallel:
+            bake = subprocess.Popen(
+                [sys.executable, "-c", _BAKE_JOBS, groom_path, recipe_path, baked],
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
             )
-
-        job("write groom", lambda: write_groom(groom_path, warmup_groom()))
-        job("bake", lambda: api.bake(groom_path, baked, recipe_path=recipe_path))
-        size = (160, 120)
-        job(
-            "preview (opaque, PNG)",
-            lambda: preview(
-                baked, os.path.join(tmp, "a.png"), resolution=size, settings=PreviewSettings(hair_opacity=1.0)
-            ),
-        )
-        job(
-            "preview (translucent, EXR with depth and shadow)",
-            lambda: preview(
-                baked,
-                os.path.join(tmp, "b.exr"),
-                resolution=size,
-                settings=PreviewSettings(hair_opacity=0.6, aovs=("depth", "shadow")),
-            ),
-        )
+            try:
+                hair_path = os.path.join(tmp, "warmup_hair.usda")
+                write_groom(hair_path, hair_groom())
+                _job(jobs, "preview kernels (opaque)", lambda: preview(
+                    hair_path, os.path.join(tmp, "h.png"), resolution=size, settings=opaque
+                ))  # fmt: skip
+                _job(jobs, "preview kernels (translucent)", lambda: preview(
+                    hair_path, os.path.join(tmp, "h.exr"), resolution=size, settings=translucent
+                ))  # fmt: skip
+            finally:
+                out, err = bake.communicate()
+            if bake.returncode != 0:
+                raise RuntimeError(f"the warmup's bake failed:\n{err[-3000:]}")
+            jobs[:0] = json.loads(out.strip().splitlines()[-1])
+        else:
+            _job(jobs, "write groom", lambda: write_groom(groom_path, warmup_groom()))
+            _job(jobs, "bake", lambda: api.bake(groom_path, baked, recipe_path=recipe_path))
+        _job(jobs, "preview (opaque, PNG)", lambda: preview(
+            baked, os.path.join(tmp, "a.png"), resolution=size, settings=opaque
+        ))  # fmt: skip
+        _job(jobs, "preview (translucent, EXR with depth and shadow)", lambda: preview(
+            baked, os.path.join(tmp, "b.exr"), resolution=size, settings=translucent
+        ))  # fmt: skip
     return {
         "jobs": jobs,
-        "seconds": round(sum(j["seconds"] for j in jobs), 3),
+        "seconds": round(time.perf_counter() - t_start, 3),
+        "parallel": parallel,
         "compiled": sum(j["compiled"] for j in jobs),
         "loaded": sum(j["loaded"] for j in jobs),
         "cache": kernel_cache_dirs(),
@@ -192,7 +257,7 @@ def kernel_cache_stats() -> dict:
 
 
 def kernel_cache_dirs() -> list[str]:
-    """The folders numba keeps the kernels' cache in (beside the modules, or under NUMBA_CACHE_DIR)."""
+    """The folders numba keeps the kernels' cache in (:func:`hairtool.cache.cache_dir`)."""
     dirs = set()
     for d in _dispatchers():
         path = d.stats.cache_path

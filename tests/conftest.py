@@ -80,10 +80,13 @@ def usd_validation_errors(path) -> list[str]:
     return [f"{e.GetType()}: {e.GetMessage()}" for e in errors]
 
 
-# Hypothesis profiles: "ci" (default, what .ci/run runs) and "long" (HYPOTHESIS_PROFILE=long).
+# Hypothesis profiles: "ci" (default, what .ci/run runs: derandomized, so a run is the same every time;
+# a clean CI checkout has no example database) and "long" (HYPOTHESIS_PROFILE=long: random, 400 examples).
 from hypothesis import HealthCheck, settings  # noqa: E402
 
 _SUPPRESS = [HealthCheck.too_slow, HealthCheck.function_scoped_fixture]
-settings.register_profile("ci", max_examples=20, deadline=None, suppress_health_check=_SUPPRESS)
+settings.register_profile(
+    "ci", max_examples=20, deadline=None, suppress_health_check=_SUPPRESS, derandomize=True
+)
 settings.register_profile("long", max_examples=400, deadline=None, suppress_health_check=_SUPPRESS)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))

@@ -62,7 +62,7 @@ def test_ponytail_is_four_groups_with_tail_roots_off_the_head():
 def test_bear_reports_near_degenerate_strands_and_hovering_roots():
     findings = _findings("tressfx_bear")
     rules = {f.rule for f in findings}
-    assert {"strand-length", "root-on-scalp", "root-not-inside-scalp"} <= rules
+    assert {"strand-length", "root-on-scalp", "root-inside-scalp"} <= rules
     short = sum(f.count for f in findings if f.rule == "strand-length")
     assert 250 <= short <= 290  # SOURCE.md: 270 strands shorter than 1 % of the median
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -218,7 +219,11 @@ def test_bake_storage_round_trip_and_usd_compliance(cli, tmp_path, sample_groom)
     result = cli("bake", sample_groom, "-o", out, "--children", "1500", "--seed", "4", "--json")
     assert result.exit_code == 0, result.stderr
     payload = json.loads(result.stdout)
-    assert (tmp_path / "baked_density.exr").exists()
+    maps = [w for w in payload["prims"]["written"] if w.endswith(".exr")]
+    assert [os.path.basename(m) for m in maps] == ["density.exr", "combination.exr"]
+    assert all(
+        os.path.isfile(m) and os.path.dirname(m).startswith(str(tmp_path / "baked_data")) for m in maps
+    )
     stage = Usd.Stage.Open(str(out))
     b, guides, scalp = read_bake(stage, str(out))
     assert guides == payload["prims"]["guides"] and scalp == ["/Groom/scalp"]
@@ -233,13 +238,24 @@ def test_bake_storage_round_trip_and_usd_compliance(cli, tmp_path, sample_groom)
     # the per-triangle density is on the scalp
     from pxr import UsdGeom
 
-    pv = UsdGeom.PrimvarsAPI(stage.GetPrimAtPath("/Groom/scalp")).GetPrimvar("hairtool:density")
-    assert pv.GetInterpolation() == "uniform" and len(pv.Get()) == groom.scalp.num_triangles
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/Groom/scalp"))
+    pv = UsdGeom.PrimvarsAPI(mesh).GetPrimvar("hairtool:density")
+    assert pv.GetInterpolation() == "uniform" and len(pv.Get()) == len(mesh.GetFaceVertexCountsAttr().Get())
+    # the bake names its maps by asset paths that resolve to the companion files
+    scope = stage.GetPrimAtPath("/Groom/hairtool/bake")
+    assert scope.GetAttribute("hairtool:bake:densityMap").Get().resolvedPath == maps[0]
 
 
 def test_bake_errors_are_invalid_input(cli, tmp_path, sample_groom):
+    """A bad value given by a flag is a usage error (2); a bad recipe file is invalid input (3)."""
     out = tmp_path / "o.usda"
     r = cli("bake", sample_groom, "-o", out, "--children", "-5")
-    assert r.exit_code == 3 and "children" in r.stderr and not out.exists()
+    assert r.exit_code == 2 and "children" in r.stderr and not out.exists()
     r = cli("bake", sample_groom, "-o", out, "--set", "deviations.nope=1")
-    assert r.exit_code == 3 and "nope" in r.stderr and not out.exists()
+    assert r.exit_code == 2 and "nope" in r.stderr and not out.exists()
+    r = cli("bake", sample_groom, "-o", out, "--set", "children.count")
+    assert r.exit_code == 2 and "no '='" in r.stderr and not out.exists()
+    recipe = tmp_path / "bad.toml"
+    recipe.write_text("[children]\ncount = -5\n")
+    r = cli("bake", sample_groom, "-o", out, "--recipe", recipe)
+    assert r.exit_code == 3 and "bad.toml" in r.stderr and not out.exists()

@@ -43,7 +43,9 @@ def scene(tmp_path_factory):
 
 def _points(path, t):
     stage = Usd.Stage.Open(str(path))
-    return np.asarray(UsdGeom.BasisCurves(stage.GetPrimAtPath("/Groom/hair/lod0")).GetPointsAttr().Get(t))
+    return np.asarray(
+        UsdGeom.BasisCurves(stage.GetPrimAtPath("/Groom/hairtool/hair/lod0")).GetPointsAttr().Get(t)
+    )
 
 
 def test_parse_frames():

@@ -213,7 +213,11 @@ def test_read_inspect_data_of_a_bake(baked):
     assert data.density.shape == (data.scalp.num_triangles,) and (data.density >= 0).all()
     assert data.density.max() > 0
     np.testing.assert_allclose(data.bake.density, data.density)
-    assert data.hair_paths == ("/Groom/hair/lod0", "/Groom/hair/lod1", "/Groom/hair/lod2")
+    assert data.hair_paths == (
+        "/Groom/hairtool/hair/lod0",
+        "/Groom/hairtool/hair/lod1",
+        "/Groom/hairtool/hair/lod2",
+    )
     ids = [np.asarray(h.primvars["hairtool:childId"].values) for h in data.hair]
     np.testing.assert_array_equal(ids[0], np.arange(1500))
     assert len(ids[0]) > len(ids[1]) > len(ids[2]) > 0 and set(ids[2]) <= set(ids[1])
@@ -225,10 +229,9 @@ def test_read_inspect_data_of_interpolated_hair_without_bake(baked, tmp_path):
 
     path, data = baked
     out = tmp_path / "hair.usdc"
-    api.interpolate(path, out)
+    api.interpolate(path, out, posed=SAMPLE)  # composed over the posed groom: no bake in it
     hair = read_inspect_data(out)  # final hair beside the guides: not taken for guides
-    assert hair.bake is None
-    np.testing.assert_allclose(hair.density, data.density, rtol=1e-6)  # carried as a faceVarying primvar
+    assert hair.bake is None and hair.density is None
     assert hair.guides.group_names == data.guides.group_names
     assert [h.num_curves for h in hair.hair] == [h.num_curves for h in data.hair]
 
@@ -412,3 +415,35 @@ def test_inspect_an_unbaked_real_asset(offscreen, tmp_path):
     assert result["image"]["non_background_fraction"] > 0.05, result
     with pytest.raises(UsageError, match="bake data"):
         run_inspect(path, screenshot=str(out), guides=guides, scalp=scalp, highlight_child=0)
+
+
+# ------------------------------------------------------------------------------ a new user's mistakes
+
+
+def test_a_lod_the_file_does_not_have_is_exit_2(cli, baked, tmp_path):
+    path, _ = baked
+    r = cli("inspect", path, "--lod", "5", "--screenshot", tmp_path / "a.png")
+    assert r.exit_code == 2 and "--lod 5" in r.stderr and "0 to 2" in r.stderr
+    assert "Traceback" not in r.stderr and not (tmp_path / "a.png").exists()
+
+
+@pytest.mark.parametrize("name", ["a.jpg", "sub"])
+def test_a_screenshot_path_that_is_no_png_file_is_exit_2(cli, baked, tmp_path, name):
+    (tmp_path / "sub").mkdir()
+    r = cli("inspect", baked[0], "--screenshot", tmp_path / name)
+    assert r.exit_code == 2 and "--screenshot" in r.stderr and "Traceback" not in r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["sub"]
+
+
+@pytest.mark.parametrize("size", [(320, 240), (640, 400), (1024, 768)])
+def test_the_colour_bar_and_its_labels_stay_inside_the_window(offscreen, baked, size):
+    from hairtool.inspect import make_plotter
+
+    _, data = baked
+    plotter = make_plotter(data, show=("scalp", "density"), off_screen=True, window_size=size)
+    image = np.asarray(plotter.screenshot(return_img=True))[..., :3].copy()
+    plotter.close()
+    drawn = _not_background(image)
+    margin = max(2, size[0] // 100)
+    assert not drawn[:, -margin:].any(), "something is drawn at the right edge: a clipped label"
+    assert drawn[:, int(size[0] * 0.8) : -margin].any()  # the bar is there, left of the edge

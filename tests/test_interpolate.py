@@ -278,13 +278,13 @@ def test_bake_command_writes_hair_that_usd_validates_and_golden(cli, tmp_path, r
     r = cli("bake", SAMPLE, "-o", out, "--children", "300", "--seed", "11", "--json")
     assert r.exit_code == 0, r.stderr
     payload = json.loads(r.stdout)
-    assert "/Groom/hair/lod0" in payload["prims"]["written"]
+    assert "/Groom/hairtool/hair/lod0" in payload["prims"]["written"]
     assert {"read", "bake", "interpolate", "write"} <= set(payload["timings"])
     assert usd_validation_errors(out) == []
     from pxr import Usd, UsdGeom
 
     stage = Usd.Stage.Open(str(out))
-    curves = UsdGeom.BasisCurves(stage.GetPrimAtPath("/Groom/hair/lod0"))
+    curves = UsdGeom.BasisCurves(stage.GetPrimAtPath("/Groom/hairtool/hair/lod0"))
     assert curves.GetTypeAttr().Get() == "cubic" and curves.GetBasisAttr().Get() == "bspline"
     assert curves.GetWrapAttr().Get() == "pinned" and curves.GetWidthsInterpolation() == "vertex"
     points = np.asarray(curves.GetPointsAttr().Get())
@@ -311,7 +311,7 @@ def test_interpolate_animated_guides(cli, tmp_path, sample):
     assert r.exit_code == 0, r.stderr
     assert json.loads(r.stdout)["counts"]["frames"] == 4
     stage = Usd.Stage.Open(str(out))
-    attr = UsdGeom.BasisCurves(stage.GetPrimAtPath("/Groom/hair/lod0")).GetPointsAttr()
+    attr = UsdGeom.BasisCurves(stage.GetPrimAtPath("/Groom/hairtool/hair/lod0")).GetPointsAttr()
     assert list(attr.GetTimeSamples()) == [1.0, 2.0, 3.0, 4.0]
     first = np.asarray(attr.Get(1.0))
     last = np.asarray(attr.Get(4.0))
@@ -319,7 +319,7 @@ def test_interpolate_animated_guides(cli, tmp_path, sample):
     # frame 1 is the rest pose: the same as the bake's own hair; later frames move
     baked_stage = Usd.Stage.Open(str(baked))
     rest = np.asarray(
-        UsdGeom.BasisCurves(baked_stage.GetPrimAtPath("/Groom/hair/lod0")).GetPointsAttr().Get()
+        UsdGeom.BasisCurves(baked_stage.GetPrimAtPath("/Groom/hairtool/hair/lod0")).GetPointsAttr().Get()
     )
     np.testing.assert_allclose(first, rest, atol=1e-4)
     assert np.abs(last - first).max() > 0.5

@@ -13,7 +13,6 @@ import pytest
 from conftest import SAMPLE, usd_validation_errors
 
 from hairtool import api
-from hairtool.errors import UsageError
 from hairtool.usd import hair_io
 
 CHILDREN = 5000
@@ -44,7 +43,7 @@ def _level(path, level: int, time=None) -> dict[str, np.ndarray]:
     from pxr import Usd, UsdGeom
 
     stage = Usd.Stage.Open(str(path))
-    prims = hair_io.level_curve_prims(stage.GetPrimAtPath(f"/Groom/hair/lod{level}"))
+    prims = hair_io.level_curve_prims(stage.GetPrimAtPath(f"/Groom/hairtool/hair/lod{level}"))
     assert prims
     code = Usd.TimeCode.Default() if time is None else Usd.TimeCode(time)
     parts: dict[str, list] = {}
@@ -68,6 +67,13 @@ def _level(path, level: int, time=None) -> dict[str, np.ndarray]:
     return {name: np.concatenate(chunks) for name, chunks in parts.items()}
 
 
+def _generation(output):
+    """The one generation folder ``OUT_data/<hash>/`` of an output."""
+    data = output.parent / f"{output.stem}_data"
+    (name,) = os.listdir(data)
+    return data / name
+
+
 def _assert_same_hair(a, b, levels=(0, 1), times=(None,)) -> None:
     for level in levels:
         for t in times:
@@ -82,7 +88,7 @@ def test_chunked_layout_and_files(bakes):
 
     chunked, _ = bakes
     stage = Usd.Stage.Open(str(chunked))
-    lod0 = stage.GetPrimAtPath("/Groom/hair/lod0")
+    lod0 = stage.GetPrimAtPath("/Groom/hairtool/hair/lod0")
     assert lod0.GetTypeName() == "Xform"
     chunks = hair_io.level_curve_prims(lod0)
     assert [c.GetName() for c in chunks] == ["chunk0000", "chunk0001", "chunk0002"]
@@ -92,13 +98,15 @@ def test_chunked_layout_and_files(bakes):
         1000,
     ]
     assert all(c.HasAuthoredPayloads() for c in chunks)
-    assert stage.GetPrimAtPath("/Groom/hair/lod1").IsA(UsdGeom.BasisCurves)  # 1500 <= CHUNK: whole
+    assert stage.GetPrimAtPath("/Groom/hairtool/hair/lod1").IsA(UsdGeom.BasisCurves)  # 1500 <= CHUNK: whole
     folder = chunked.parent
-    assert sorted(os.listdir(folder / "chunked_hair")) == [f"lod0_chunk000{k}.usdc" for k in range(3)]
+    assert sorted(os.listdir(_generation(chunked))) == sorted(
+        [f"lod0_chunk000{k}.usdc" for k in range(3)] + ["combination.exr", "density.exr"]
+    )
     assert not [n for n in os.listdir(folder) if n.startswith(".")]  # no temporary file or folder left
     # the output layer itself holds no hair: the chunks' points are only in their layers
     unloaded = Usd.Stage.Open(str(chunked), Usd.Stage.LoadNone)
-    stub = UsdGeom.BasisCurves(unloaded.GetPrimAtPath("/Groom/hair/lod0/chunk0001"))
+    stub = UsdGeom.BasisCurves(unloaded.GetPrimAtPath("/Groom/hairtool/hair/lod0/chunk0001"))
     assert stub.GetPointsAttr().Get() is None and stub.GetExtentAttr().Get() is not None
     loaded = UsdGeom.BasisCurves(chunks[1]).GetExtentAttr().Get()
     np.testing.assert_array_equal(np.asarray(stub.GetExtentAttr().Get()), np.asarray(loaded))
@@ -111,8 +119,9 @@ def test_chunked_bake_matches_whole_bake(bakes):
 def test_chunked_output_validates(bakes):
     chunked, _ = bakes
     assert usd_validation_errors(chunked) == []
-    for name in sorted(os.listdir(chunked.parent / "chunked_hair")):
-        assert usd_validation_errors(chunked.parent / "chunked_hair" / name) == []
+    for name in sorted(os.listdir(_generation(chunked))):
+        if name.endswith(".usdc"):
+            assert usd_validation_errors(_generation(chunked) / name) == []
 
 
 def test_interpolate_reads_chunked_bake_and_writes_chunked(bakes, cli, tmp_path):
@@ -122,7 +131,7 @@ def test_interpolate_reads_chunked_bake_and_writes_chunked(bakes, cli, tmp_path)
     assert r.exit_code == 0, r.stderr
     payload = json.loads(r.stdout)
     assert payload["counts"]["hair_layers"] == 3
-    assert "/Groom/hair/lod0/chunk0002" in payload["prims"]["written"]
+    assert "/Groom/hairtool/hair/lod0/chunk0002" in payload["prims"]["written"]
     _assert_same_hair(out, whole)  # the rest pose again: the bake's own hair
     assert usd_validation_errors(out) == []
 
@@ -150,7 +159,7 @@ def test_interpolate_animated_chunked_matches_whole(bakes, cli, tmp_path):
     _assert_same_hair(*outs, times=(1.0, 3.0))
     # the stub's extent (in the output layer) is time-sampled like the chunk's own
     stage = Usd.Stage.Open(str(outs[0]), Usd.Stage.LoadNone)
-    extent = UsdGeom.BasisCurves(stage.GetPrimAtPath("/Groom/hair/lod0/chunk0000")).GetExtentAttr()
+    extent = UsdGeom.BasisCurves(stage.GetPrimAtPath("/Groom/hairtool/hair/lod0/chunk0000")).GetExtentAttr()
     assert list(extent.GetTimeSamples()) == [1.0, 2.0, 3.0]
     assert usd_validation_errors(outs[0]) == []
 
@@ -176,9 +185,9 @@ def test_preview_renders_chunked_like_whole(bakes, cli, tmp_path, level):
         images.append(image.read_bytes())
     chunked, whole = reports
     if level == 0:
-        assert chunked["hair"]["prims"] == [f"/Groom/hair/lod0/chunk000{k}" for k in range(3)]
+        assert chunked["hair"]["prims"] == [f"/Groom/hairtool/hair/lod0/chunk000{k}" for k in range(3)]
     else:
-        assert chunked["hair"]["prims"] == whole["hair"]["prims"] == ["/Groom/hair/lod1"]
+        assert chunked["hair"]["prims"] == whole["hair"]["prims"] == ["/Groom/hairtool/hair/lod1"]
     assert chunked["counts"]["strands"] == whole["counts"]["strands"] == (CHILDREN if level == 0 else 1500)
     assert images[0] == images[1]  # the same strands in the same order: the same image
 
@@ -210,8 +219,7 @@ def test_failure_mid_write_leaves_no_output(tmp_path, monkeypatch):
     out = tmp_path / "groom.usdc"
     with pytest.raises(RuntimeError, match="injected"):
         api.bake(SAMPLE, out, overrides=_overrides(CHUNK))
-    # no USD at all (the EXR maps are written, complete, before the USD; see api.bake)
-    assert sorted(os.listdir(tmp_path)) == ["groom_combination.exr", "groom_density.exr"]
+    assert os.listdir(tmp_path) == []  # no layer, no map, no temporary
 
 
 def test_failure_mid_write_keeps_the_previous_output(tmp_path, monkeypatch):
@@ -221,67 +229,74 @@ def test_failure_mid_write_keeps_the_previous_output(tmp_path, monkeypatch):
     _fail_on_second_chunk(monkeypatch)
     with pytest.raises(RuntimeError, match="injected"):
         api.bake(SAMPLE, out, overrides={**_overrides(CHUNK), "children.seed": 6})
-    assert _snapshot(tmp_path).keys() == before.keys()
-    after = _snapshot(tmp_path)
-    assert {k: v for k, v in after.items() if k.endswith(".usdc")} == {
-        k: v for k, v in before.items() if k.endswith(".usdc")
-    }
+    assert _snapshot(tmp_path) == before  # every file, maps included, byte for byte
 
 
-def test_failure_after_the_chunks_are_in_place_rolls_back(tmp_path, monkeypatch):
+def test_failure_at_the_last_rename_keeps_the_previous_output(tmp_path, monkeypatch):
+    from hairtool.usd import output as output_module
+
     out = tmp_path / "groom.usdc"
     api.bake(SAMPLE, out, overrides=_overrides(CHUNK))
-    before = {k: v for k, v in _snapshot(tmp_path).items() if k.endswith(".usdc")}
-    commit = hair_io.HairFiles.commit
+    before = _snapshot(tmp_path)
+    replace = os.replace
 
-    def commit_then_fail(self):
-        commit(self)
-        raise OSError("injected failure after the chunk folder moved in")
+    def failing_replace(src, dst):  # the new generation is in OUT_data/, the layer fails to land
+        if str(dst) == str(out):
+            raise OSError("injected failure renaming the layer")
+        replace(src, dst)
 
-    monkeypatch.setattr(hair_io.HairFiles, "commit", commit_then_fail)
-    with pytest.raises(OSError, match="injected"):
-        api.bake(SAMPLE, out, overrides={**_overrides(CHUNK), "children.seed": 6})
-    after = {k: v for k, v in _snapshot(tmp_path).items() if k.endswith(".usdc")}
-    assert after == before
-    assert not [n for n in os.listdir(tmp_path) if n.startswith(".")]
-
-
-def test_failure_moving_the_new_chunks_in_restores_the_old(tmp_path, monkeypatch):
-    out = tmp_path / "groom.usdc"
-    api.bake(SAMPLE, out, overrides=_overrides(CHUNK))
-    before = {k: v for k, v in _snapshot(tmp_path).items() if k.endswith(".usdc")}
-    rename = os.rename
-
-    def failing_rename(src, dst):  # the old folder goes aside, the new one fails to come in
-        if str(src).endswith(".tmp"):
-            raise OSError("injected rename failure")
-        rename(src, dst)
-
-    monkeypatch.setattr(hair_io.os, "rename", failing_rename)
+    monkeypatch.setattr(output_module.os, "replace", failing_replace)
     with pytest.raises(OSError, match="injected"):
         api.bake(SAMPLE, out, overrides={**_overrides(CHUNK), "children.seed": 6})
     monkeypatch.undo()
-    assert {k: v for k, v in _snapshot(tmp_path).items() if k.endswith(".usdc")} == before
-    assert not [n for n in os.listdir(tmp_path) if n.startswith(".")]
+    assert _snapshot(tmp_path) == before
 
 
-def test_whole_output_removes_a_stale_chunk_folder(tmp_path):
+def test_failure_moving_the_new_generation_in_keeps_the_previous_output(tmp_path, monkeypatch):
+    from hairtool.usd import output as output_module
+
     out = tmp_path / "groom.usdc"
     api.bake(SAMPLE, out, overrides=_overrides(CHUNK))
-    assert (tmp_path / "groom_hair").is_dir()
+    before = _snapshot(tmp_path)
+    rename = os.rename
+
+    def failing_rename(src, dst):
+        if str(src).endswith(".staging"):
+            raise OSError("injected rename failure")
+        rename(src, dst)
+
+    monkeypatch.setattr(output_module.os, "rename", failing_rename)
+    with pytest.raises(OSError, match="injected"):
+        api.bake(SAMPLE, out, overrides={**_overrides(CHUNK), "children.seed": 6})
+    monkeypatch.undo()
+    assert _snapshot(tmp_path) == before
+
+
+def test_same_bake_twice_gives_the_same_bytes(tmp_path):
+    out = tmp_path / "groom.usdc"
+    api.bake(SAMPLE, out, overrides=_overrides(CHUNK))
+    first = _snapshot(tmp_path)
+    api.bake(SAMPLE, out, overrides=_overrides(CHUNK))
+    assert _snapshot(tmp_path) == first  # same generation (a hash of the companions), same layer
+
+
+def test_whole_output_removes_the_old_chunks(tmp_path):
+    out = tmp_path / "groom.usdc"
+    api.bake(SAMPLE, out, overrides=_overrides(CHUNK))
+    assert any(n.endswith(".usdc") for n in os.listdir(_generation(out)))
     api.bake(SAMPLE, out, overrides=_overrides(100_000))
-    assert not (tmp_path / "groom_hair").exists()
+    assert sorted(os.listdir(_generation(out))) == ["combination.exr", "density.exr"]  # one generation
     assert usd_validation_errors(out) == []
 
 
-def test_foreign_folder_in_the_way_is_a_usage_error(tmp_path):
+def test_other_files_in_the_data_folder_are_left_alone(tmp_path):
     out = tmp_path / "groom.usdc"
-    (tmp_path / "groom_hair").mkdir()
-    (tmp_path / "groom_hair" / "notes.txt").write_text("mine")
-    with pytest.raises(UsageError, match="did not write"):
-        api.bake(SAMPLE, out, overrides=_overrides(CHUNK))
-    assert not out.exists()
-    assert os.listdir(tmp_path / "groom_hair") == ["notes.txt"]
+    (tmp_path / "groom_data").mkdir()
+    (tmp_path / "groom_data" / "notes.txt").write_text("mine")
+    api.bake(SAMPLE, out, overrides=_overrides(CHUNK))
+    api.bake(SAMPLE, out, overrides={**_overrides(CHUNK), "children.seed": 6})
+    assert (tmp_path / "groom_data" / "notes.txt").read_text() == "mine"
+    assert len(os.listdir(tmp_path / "groom_data")) == 2  # the notes and one generation
 
 
 def test_inspect_reads_a_chunked_level_as_one(bakes, cli, tmp_path):
@@ -295,7 +310,7 @@ def test_inspect_reads_a_chunked_level_as_one(bakes, cli, tmp_path):
         outs.append(out)
     for a, b in ((chunked, whole), tuple(outs)):
         got, want = read_inspect_data(a), read_inspect_data(b)
-        assert got.hair_paths == want.hair_paths == ("/Groom/hair/lod0", "/Groom/hair/lod1")
+        assert got.hair_paths == want.hair_paths == ("/Groom/hairtool/hair/lod0", "/Groom/hairtool/hair/lod1")
         assert list(got.guides.group_names) == list(want.guides.group_names)
         for g, w in zip(got.hair, want.hair, strict=True):
             np.testing.assert_array_equal(g.points, w.points)

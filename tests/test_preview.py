@@ -31,6 +31,7 @@ from hairtool.preview.scene import (
     Mesh,
     PreviewScene,
     PreviewSettings,
+    SettingsLayer,
     auto_camera,
     empty_hair,
     empty_mesh,
@@ -913,7 +914,7 @@ def test_read_scene_honours_camera_lights_and_render_settings(tmp_path):
 
 
 def test_lod_level_follows_camera_distance(tmp_path):
-    from hairtool.errors import InputError, UsageError
+    from hairtool.errors import UsageError
     from hairtool.usd.scene_io import choose_level, read_scene
 
     path = _author_scene(tmp_path / "lod.usda", cameras=2, lod=True, render_settings=False)
@@ -927,7 +928,7 @@ def test_lod_level_follows_camera_distance(tmp_path):
     assert [choose_level([10.0, 20.0], d, 3) for d in (0.0, 10.0, 15.0, 25.0)] == [0, 1, 1, 2]
     with pytest.raises(UsageError, match="2 cameras"):
         read_scene(path)
-    with pytest.raises(InputError, match="no such prim"):
+    with pytest.raises(UsageError, match="no such prim"):  # a flag naming no prim: exit 2
         read_scene(path, camera="/Nope")
     plain = read_scene(path, camera="/Cam0", hair="/Groom/hair/lod1")[2]
     assert plain["hair_prims"] == ("/Groom/hair/lod1",) and plain["lod"] == -1
@@ -946,7 +947,9 @@ def sample_bake(tmp_path_factory):
     return out
 
 
-GOLDEN_SETTINGS = PreviewSettings(resolution=(96, 96), samples=2, shadow_resolution=256)
+GOLDEN_SETTINGS = PreviewSettings(resolution=(96, 96), samples=2, shadow_resolution=256)  # opaque hair
+#: The translucent goldens' hair opacity where displayOpacity is absent (the default before issue 15).
+TRANSLUCENT = replace(GOLDEN_SETTINGS, hair_opacity=0.7)
 
 
 def test_preview_writes_png_and_exr_and_reports_its_passes(sample_bake, tmp_path):
@@ -962,7 +965,8 @@ def test_preview_writes_png_and_exr_and_reports_its_passes(sample_bake, tmp_path
         report["camera"]["path"] == "(automatic framing)"
         and report["lights"][0]["path"] == "(default key light)"
     )
-    assert report["hair"]["prims"] == ["/Groom/hair/lod0"] and report["counts"]["strands"] == 1500
+    # the bake's hair goes below hairtool's prim (recipe output.prim; README "Output")
+    assert report["hair"]["prims"] == ["/Groom/hairtool/hair/lod0"] and report["counts"]["strands"] == 1500
     rgba = read_image(tmp_path / "hair.exr")
     depth = read_image(tmp_path / "hair_depth.exr")
     assert rgba.shape == (96, 96, 4) and depth.shape == (96, 96, 1)
@@ -985,7 +989,7 @@ def test_same_input_same_bytes_whatever_the_thread_count(sample_bake, tmp_path):
         images = []
         for count in sorted({1, threads}):
             numba.set_num_threads(count)
-            R.preview(sample_bake, tmp_path / f"t{count}.exr", settings=GOLDEN_SETTINGS)
+            R.preview(sample_bake, tmp_path / f"t{count}.exr", settings=TRANSLUCENT)
             images.append((tmp_path / f"t{count}.exr").read_bytes())
         assert all(image == images[0] for image in images)
     finally:
@@ -995,12 +999,9 @@ def test_same_input_same_bytes_whatever_the_thread_count(sample_bake, tmp_path):
 @pytest.mark.parametrize(
     ("name", "settings"),
     [
-        ("preview_sample_translucent", GOLDEN_SETTINGS),  # k-buffer, absorption, 2 x 2
-        (
-            "preview_sample_opaque",
-            replace(GOLDEN_SETTINGS, hair_opacity=1.0, shadow_taps=36),
-        ),  # alpha to coverage
-        ("preview_sample_per_pixel", replace(GOLDEN_SETTINGS, samples=1, shadow_eval="pixel", shadow_taps=4)),
+        ("preview_sample_translucent", TRANSLUCENT),  # k-buffer, absorption, 2 x 2
+        ("preview_sample_opaque", replace(GOLDEN_SETTINGS, shadow_taps=36)),  # alpha to coverage
+        ("preview_sample_per_pixel", replace(TRANSLUCENT, samples=1, shadow_eval="pixel", shadow_taps=4)),
     ],
 )
 def test_golden_images_of_the_sample_bake(sample_bake, tmp_path, regen_golden, name, settings):
@@ -1017,6 +1018,9 @@ def test_golden_image_of_a_real_asset(tmp_path, regen_golden):
     settings = replace(GOLDEN_SETTINGS, shadow_resolution=512)
     report = R.preview(path, tmp_path / "sintel.exr", hair="/Groom/reference_hair", settings=settings)
     assert report["counts"]["strands"] == 11400 and report["counts"]["triangles"] == 5952
+    # no displayOpacity on the asset: opaque hair (USD's 1), alpha to coverage, no translucent pass
+    assert not report["plan"]["translucent"] and report["plan"]["blending"] == "alpha_to_coverage"
+    assert "vertex_shading" not in [p["name"] for p in report["passes"]]
     assert_golden(
         "preview_real_asset_bust",
         {"rgba": read_image(tmp_path / "sintel.exr")},
@@ -1079,3 +1083,84 @@ def test_triangles_sharing_an_edge_leave_no_crack():
         covered = tid >= 0
         assert np.isfinite(z[covered]).all() and (b1[covered] >= 0).all() and (b2[covered] >= 0).all()
         assert (b1[covered] + b2[covered] <= 1 + 1e-12).all()
+
+
+# ------------------------------------------------------------------------------------------
+# settings checks, facing direction and views (issue 16)
+
+
+def test_every_default_passes_its_own_check_and_the_rules_cover_every_setting():
+    from hairtool.preview.scene import SETTING_NAMES, check_setting
+
+    defaults = PreviewSettings()
+    for name in SETTING_NAMES:
+        assert check_setting(name, getattr(defaults, name)) == getattr(defaults, name), name
+    assert defaults.validated() is defaults
+    # TOML's lists and ints become the dataclass's tuples and floats
+    s = PreviewSettings.from_layers(SettingsLayer({"hair_color": [1, 0, 0], "exposure": 1, "aovs": "depth"}))
+    assert s.hair_color == (1.0, 0.0, 0.0) and isinstance(s.exposure, float) and s.aovs == ("depth",)
+
+
+def _sphere_mesh(n=24):
+    """A unit UV sphere (triangles, outward normals)."""
+    theta = np.linspace(0, np.pi, n + 1)
+    phi = np.linspace(0, 2 * np.pi, 2 * n + 1)
+    p = np.stack(np.meshgrid(theta, phi, indexing="ij"), -1)
+    xyz = np.stack(
+        [np.sin(p[..., 0]) * np.cos(p[..., 1]), np.cos(p[..., 0]), np.sin(p[..., 0]) * np.sin(p[..., 1])], -1
+    )
+    tris = []
+    for i in range(n):
+        for j in range(2 * n):
+            a, b, c, d = xyz[i, j], xyz[i + 1, j], xyz[i + 1, j + 1], xyz[i, j + 1]
+            tris += [[a, b, c], [a, c, d]]
+    corners = np.asarray(tris, np.float32)
+    normals = corners / np.linalg.norm(corners, axis=2, keepdims=True)
+    return Mesh(corners=corners, normals=normals.astype(np.float32), colors=np.ones_like(corners))
+
+
+def test_a_head_with_hair_on_its_top_and_back_faces_the_bare_side():
+    from hairtool.preview.scene import facing_direction
+
+    head = _sphere_mesh()
+    rng = np.random.default_rng(1)
+    d = unit(rng.normal(size=(4000, 3)))
+    back = d[(d[:, 1] > -0.2) & (d[:, 2] < 0.3)]  # hair over the top and the back (-Z): the face is +Z
+    facing = facing_direction(back, back, head, "Y")
+    assert facing.direction == (0.0, 0.0, 1.0) and facing.snapped and "scalp normals" in facing.source
+    # turned 120 degrees about +Y: the estimate turns with it (not snapped there)
+    c, s = math.cos(math.radians(120)), math.sin(math.radians(120))
+    turn = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+    turned = facing_direction(
+        back @ turn.T,
+        back @ turn.T,
+        replace(
+            head,
+            corners=(head.corners @ turn.T).astype(np.float32),
+            normals=(head.normals @ turn.T).astype(np.float32),
+        ),
+        "Y",
+    )
+    assert np.dot(turned.direction, turn @ [0, 0, 1]) > math.cos(math.radians(5)) and not turned.snapped
+    # hair all around (a sphere): no facing, the convention's front
+    assert facing_direction(d, d, head, "Y").source == "default"
+    # no mesh: the root directions alone; a Z-up stage's default front is -Y
+    assert facing_direction(back, back, empty_mesh(), "Y").source == "root directions"
+    assert facing_direction(d, d, empty_mesh(), "Z").direction == (0.0, -1.0, 0.0)
+
+
+def test_views_are_relative_to_the_facing_direction_and_the_up_axis():
+    from hairtool.preview.scene import view_axes, view_cameras
+
+    f = (1.0, 0.0, 0.0)  # faces +X, Y up: its left is u x f = -Z
+    want = {"front": (1, 0, 0), "back": (-1, 0, 0), "left": (0, 0, -1), "right": (0, 0, 1), "top": (0, 1, 0)}
+    for view, back in want.items():
+        assert np.allclose(view_axes(view, f, "Y")[0], back), view
+    assert np.allclose(view_axes("top", f, "Y")[1], (-1, 0, 0))  # the face toward the image's bottom
+    back, _ = view_axes("three-quarter", f, "Y")
+    assert np.isclose(np.linalg.norm(back), 1) and back[0] > 0 and back[2] < 0 and back[1] > 0
+    shots = view_cameras(np.full(3, -1.0), np.full(3, 1.0), "Y", 64, 48, f, "front", turntable=8)
+    assert [a for a, _ in shots] == [45.0 * k for k in range(8)]
+    distances = {round(float(np.linalg.norm(cam.position)), 9) for _, cam in shots}
+    assert len(distances) == 1  # one distance for the whole orbit
+    assert np.allclose(shots[2][1].forward, -np.asarray(want["left"]), atol=1e-12)

@@ -25,6 +25,9 @@ from tests.conftest import REPO, SAMPLE
 from tests.test_preview import QUIET, make_hair, quad, scene_of, unit
 
 EXACT = replace(QUIET, samples=1)
+#: Where ``hairtool bake`` puts the bake and the final hair (recipe ``output.prim``: <default prim>/hairtool).
+BAKE = "/Groom/hairtool/bake"
+HAIR = "/Groom/hairtool/hair"
 
 
 # ------------------------------------------------------------------------------------------
@@ -32,17 +35,24 @@ EXACT = replace(QUIET, samples=1)
 
 
 def without_hair(src, dst):
-    """A copy of the stage ``src`` at ``dst`` with the final hair prims removed (usd-core)."""
+    """A copy of the bake output ``src`` at ``dst`` (same folder: its sublayer path stays valid) with the
+    final hair prims removed: the bake's ``hairtool:bake:hair`` targets and their LOD heuristic (usd-core)."""
     from pxr import Sdf, Usd
 
     import hairtool.usd  # noqa: F401  (schemas before the registry is built)
+    from hairtool.usd import schemas
 
     layer = Sdf.Layer.CreateNew(str(dst))
     layer.TransferContent(Sdf.Layer.FindOrOpen(str(src)))
     stage = Usd.Stage.Open(layer)
-    for path in ("/Groom/hair", "/Groom/hairLodDistance"):
-        if stage.GetPrimAtPath(path):
-            stage.RemovePrim(path)
+    for bake in [p for p in stage.Traverse() if p.HasAPI(schemas.BAKE_API)]:
+        rel = bake.GetRelationship("hairtool:bake:hair")
+        for target in rel.GetTargets() if rel else []:
+            for path in (target, target.GetParentPath().AppendChild("hairLodDistance")):
+                if stage.GetPrimAtPath(path):
+                    stage.RemovePrim(path)
+        if rel:
+            rel.ClearTargets(True)
     layer.Save()
     return dst
 
@@ -70,8 +80,8 @@ def test_a_bake_without_final_hair_renders_as_the_bake_with_it(bakes, tmp_path):
     baked, nohair = bakes
     with_hair = R.preview(baked, tmp_path / "a.exr", settings=SMALL)
     on_the_fly = R.preview(nohair, tmp_path / "b.exr", settings=SMALL)
-    assert with_hair["hair"]["prims"] == ["/Groom/hair/lod0"] and with_hair["hair"]["interpolated"] == []
-    assert on_the_fly["hair"]["interpolated"] == ["/Groom/bake"]
+    assert with_hair["hair"]["prims"] == [f"{HAIR}/lod0"] and with_hair["hair"]["interpolated"] == []
+    assert on_the_fly["hair"]["interpolated"] == [BAKE]
     assert on_the_fly["counts"]["strands"] == with_hair["counts"]["strands"] == 1500
     assert "interpolate" in on_the_fly["timings"]
     assert on_the_fly["camera"] == with_hair["camera"]  # framed on the interpolated hair, as on the final
@@ -83,16 +93,17 @@ def test_which_hair_is_rendered(bakes, tmp_path):
 
     baked, nohair = bakes
     _, curves, info = read_scene(baked)  # final hair wins
-    assert info["hair_prims"] == ("/Groom/hair/lod0",) and not info["baked"]
+    assert info["hair_prims"] == (f"{HAIR}/lod0",) and not info["baked"]
     _, curves, info = read_scene(nohair)  # else the bake, interpolated by the render
-    assert curves == [] and [b.path for b in info["baked"]] == ["/Groom/bake"]
+    assert curves == [] and [b.path for b in info["baked"]] == [BAKE]
     assert info["baked"][0].guide_points is None and info["baked"][0].rest_guides.num_curves == 300
-    _, curves, info = read_scene(nohair, hair="/Groom/guides")  # --hair picks: the guides as they are
+    # --hair picks: the guides as they are (of purpose guide in a bake output: named, so rendered)
+    _, curves, info = read_scene(nohair, hair="/Groom/guides")
     assert not info["baked"] and sum(c.num_curves for c in curves) == 300
     _, curves, info = read_scene(nohair, hair="/Groom")  # a parent: the same rule below it
-    assert [b.path for b in info["baked"]] == ["/Groom/bake"]
-    _, curves, info = read_scene(baked, hair="/Groom/bake")  # the bake even where final hair exists
-    assert [b.path for b in info["baked"]] == ["/Groom/bake"] and curves == []
+    assert [b.path for b in info["baked"]] == [BAKE]
+    _, curves, info = read_scene(baked, hair=BAKE)  # the bake even where final hair exists
+    assert [b.path for b in info["baked"]] == [BAKE] and curves == []
 
 
 def test_a_bake_whose_guides_are_missing_is_an_input_error(bakes, tmp_path):
@@ -100,7 +111,8 @@ def test_a_bake_whose_guides_are_missing_is_an_input_error(bakes, tmp_path):
 
     from hairtool.usd.scene_io import read_scene
 
-    broken = without_hair(bakes[1], tmp_path / "broken.usda")
+    broken = tmp_path / "broken.usda"
+    Usd.Stage.Open(str(bakes[1])).Export(str(broken))  # flattened: the guides are in this layer
     stage = Usd.Stage.Open(str(broken))
     stage.RemovePrim("/Groom/guides/left")
     stage.Save()
@@ -442,7 +454,7 @@ def test_frames_of_an_animated_stage(animated, tmp_path):
         assert a["frame"] == 1.0 and b["frame"] == 4.0
         assert (tmp_path / "f1.png").read_bytes() != (tmp_path / "f4.png").read_bytes()
         assert (tmp_path / "f4.png").read_bytes() == (tmp_path / "f4b.png").read_bytes()
-    assert b["hair"]["interpolated"] == ["/Groom/bake"]
+    assert b["hair"]["interpolated"] == [BAKE]
 
 
 def test_hair_interpolated_at_a_frame_is_what_hairtool_interpolate_writes(animated):
@@ -510,3 +522,233 @@ def test_grazing_light_does_not_shadow_a_plane_by_itself():
             replace(EXACT, shadow_resolution=256, aovs=("shadow",)),
         )
         assert np.all(fb.aovs["shadow"] == 1.0), deg
+
+
+# ------------------------------------------------------------------------------------------
+# USD fallbacks (docs/preview.md, "USD fallbacks") and purposes
+
+
+def _strands_stage(path, *, opacity=None, purposes=None, widths=True):
+    """A stage of linear strands (one BasisCurves prim per purpose, under /Groom), nothing else authored:
+    no displayOpacity unless ``opacity`` (constant), no widths unless ``widths``."""
+    from pxr import Sdf, Usd, UsdGeom, Vt
+
+    import hairtool.usd  # noqa: F401  (schemas before the registry is built)
+
+    stage = Usd.Stage.CreateNew(str(path))
+    UsdGeom.Xform.Define(stage, "/Groom")
+    for i, purpose in enumerate(purposes or ["default"]):
+        curves = UsdGeom.BasisCurves.Define(stage, f"/Groom/{purpose}{i}")
+        curves.CreateTypeAttr("linear")
+        n = 40
+        x = np.linspace(-1.0, 1.0, n)
+        pts = np.stack([np.stack([x, np.full(n, y), np.zeros(n)], 1) for y in (-1.0 + i * 0.1, 1.0)], 1)
+        curves.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(pts.reshape(-1, 3).astype(np.float32)))
+        curves.CreateCurveVertexCountsAttr([2] * n)
+        if widths:
+            curves.CreateWidthsAttr([0.02])
+            curves.SetWidthsInterpolation(UsdGeom.Tokens.constant)
+        if purpose != "default":
+            curves.CreatePurposeAttr(purpose)
+        if opacity is not None:
+            UsdGeom.PrimvarsAPI(curves).CreatePrimvar(
+                "displayOpacity", Sdf.ValueTypeNames.FloatArray, UsdGeom.Tokens.constant
+            ).Set([opacity])
+    stage.Save()
+    return path
+
+
+def _passes(report):
+    return [p["name"].split(":")[0] for p in report["passes"]]
+
+
+def test_hair_without_display_opacity_renders_opaque_and_authored_opacity_translucent(tmp_path):
+    """USD renders an unauthored displayOpacity as 1: opaque hair, alpha to coverage, plain PCF, and no
+    pass of the translucent path (no vertex_shading, no sorting, no absorption). displayOpacity 0.5, or the
+    user's hair_opacity < 1 where none is authored, gives translucency; an authored 1 stays opaque."""
+    settings = replace(PreviewSettings(), resolution=(48, 32), shadow_resolution=64)
+    assert PreviewSettings().hair_opacity == 1.0
+    plain = _strands_stage(tmp_path / "plain.usda")
+    opaque = R.preview(plain, tmp_path / "a.png", settings=settings)
+    plan = opaque["plan"]
+    assert not plan["translucent"] and plan["blending"] == "alpha_to_coverage" and plan["absorption"] == 0.0
+    assert "vertex_shading" not in _passes(opaque) and "sorting" not in plan["effects"]
+    assert "absorption" not in plan["effects"] and "alpha_to_coverage" in plan["effects"]
+    assert _passes(opaque) == [p["name"].split(":")[0] for p in plan["passes"]]  # what ran is the plan
+    assert next(p for p in opaque["passes"] if p["name"] == "raster")["blending"] == "alpha_to_coverage"
+
+    half = R.preview(
+        _strands_stage(tmp_path / "half.usda", opacity=0.5), tmp_path / "b.png", settings=settings
+    )
+    assert half["plan"]["translucent"] and half["plan"]["blending"] == "kbuffer"
+    assert "vertex_shading" in _passes(half) and half["plan"]["absorption"] > 0.0
+    assert "sorting" in half["plan"]["effects"]
+
+    user = R.preview(plain, tmp_path / "c.png", settings=replace(settings, hair_opacity=0.6))
+    assert user["plan"]["translucent"] and "vertex_shading" in _passes(user)
+    one = _strands_stage(tmp_path / "one.usda", opacity=1.0)
+    authored = R.preview(one, tmp_path / "d.png", settings=replace(settings, hair_opacity=0.6))
+    assert not authored["plan"]["translucent"]  # the authored value wins over the setting
+
+
+def test_the_fallbacks_the_preview_reads_are_the_usd_schemas(tmp_path):
+    """Every attribute the preview reads, left unauthored, gives the USD schema's fallback (read from the
+    schema registry here): camera, lights, render settings, stage units, visibility and purpose; and the
+    attributes the schema gives no fallback (widths, displayColor, displayOpacity) get the preview's
+    documented values."""
+    from pxr import Usd, UsdGeom, UsdLux, UsdRender
+
+    from hairtool.preview.render import DEFAULT_WIDTH_METERS
+    from hairtool.usd.scene_io import read_camera, read_lights, read_scene
+
+    registry = Usd.SchemaRegistry()
+
+    def fallback(type_name, name):
+        return registry.FindConcretePrimDefinition(type_name).GetAttributeFallbackValue(name)
+
+    path = _strands_stage(tmp_path / "bare.usda", widths=False)
+    stage = Usd.Stage.Open(str(path))
+    UsdGeom.Camera.Define(stage, "/Cam")
+    for type_name in ("DistantLight", "SphereLight", "RectLight", "DomeLight"):
+        getattr(UsdLux, type_name).Define(stage, f"/Lights/{type_name}")
+    UsdRender.Settings.Define(stage, "/Render/Settings")
+    stage.Save()
+    stage = Usd.Stage.Open(str(path))
+
+    cam = read_camera(stage.GetPrimAtPath("/Cam"), str(path))
+    near, far = fallback("Camera", "clippingRange")
+    assert (cam.near, cam.far) == pytest.approx((near, far))  # (1, 1000000)
+    assert cam.focal_length == pytest.approx(fallback("Camera", "focalLength"))  # 50
+    assert cam.horizontal_aperture == pytest.approx(fallback("Camera", "horizontalAperture"))  # 20.955
+    assert cam.vertical_aperture == pytest.approx(fallback("Camera", "verticalAperture"))  # 15.2908
+    assert cam.horizontal_aperture_offset == fallback("Camera", "horizontalApertureOffset") == 0.0
+    assert cam.vertical_aperture_offset == fallback("Camera", "verticalApertureOffset") == 0.0
+    assert cam.projection == fallback("Camera", "projection") == "perspective"
+
+    lights, notes = read_lights(stage, file=str(path))
+    assert not notes
+    by_kind = {light.kind: light for light in lights}
+    shadow = registry.FindAppliedAPIPrimDefinition("ShadowAPI").GetAttributeFallbackValue(
+        "inputs:shadow:enable"
+    )
+    for kind, type_name in (("distant", "DistantLight"), ("sphere", "SphereLight"), ("rect", "RectLight")):
+        light = by_kind[kind]
+        want = fallback(type_name, "inputs:intensity") * 2.0 ** fallback(type_name, "inputs:exposure")
+        assert light.intensity == pytest.approx(want), kind  # DistantLight: 50000 (sunlight), others 1
+        assert light.color == pytest.approx(tuple(fallback(type_name, "inputs:color"))), kind
+        assert light.shadow is bool(shadow) is True, kind  # ShadowAPI's fallback, applied or not
+    assert by_kind["distant"].intensity == pytest.approx(50000.0)
+    assert by_kind["sphere"].radius == pytest.approx(fallback("SphereLight", "inputs:radius"))  # 0.5
+    rect = by_kind["rect"]
+    assert (rect.width, rect.height) == pytest.approx(
+        (fallback("RectLight", "inputs:width"), fallback("RectLight", "inputs:height"))
+    )
+    assert rect.normalize is bool(fallback("RectLight", "inputs:normalize")) is False
+    assert by_kind["dome"].intensity == pytest.approx(fallback("DomeLight", "inputs:intensity"))
+    assert not by_kind["dome"].casts_shadows
+
+    scene, curves, info = read_scene(path, camera="/Cam")
+    assert scene.resolution == tuple(fallback("RenderSettings", "resolution"))  # (2048, 1080)
+    assert scene.meters_per_unit == UsdGeom.LinearUnits.centimeters  # metersPerUnit fallback 0.01
+    assert scene.up_axis == str(UsdGeom.GetFallbackUpAxis())
+    # visibility "inherited" and purpose "default": the curves render
+    assert (
+        fallback("BasisCurves", "visibility") == "inherited"
+        and fallback("BasisCurves", "purpose") == "default"
+    )
+    assert info["hair_prims"] == ("/Groom/default0",)
+    # no schema fallback for widths, displayColor, displayOpacity: the preview's values
+    for name in ("widths", "primvars:displayColor", "primvars:displayOpacity"):
+        assert fallback("BasisCurves", name) is None, name
+    assert curves[0].widths is None
+    hair = R.hair_prims(curves, PreviewSettings(), meters_per_unit=scene.meters_per_unit)
+    np.testing.assert_allclose(hair.widths, DEFAULT_WIDTH_METERS / scene.meters_per_unit, rtol=1e-6)
+    assert np.all(hair.opacity == 1.0) and not hair.translucent
+    np.testing.assert_allclose(
+        hair.colors, np.tile(PreviewSettings().hair_color, (len(hair.colors), 1)), rtol=1e-6
+    )
+
+
+def test_settings_and_light_inputs_the_preview_ignores_are_named(tmp_path):
+    from pxr import Gf, Usd, UsdLux, UsdRender
+
+    from hairtool.usd.scene_io import read_scene
+
+    path = _strands_stage(tmp_path / "warm.usda")
+    stage = Usd.Stage.Open(str(path))
+    light = UsdLux.SphereLight.Define(stage, "/Warm")
+    light.CreateEnableColorTemperatureAttr(True)
+    light.CreateColorTemperatureAttr(3200.0)
+    rs = UsdRender.Settings.Define(stage, "/Render/Settings")
+    rs.CreateResolutionAttr(Gf.Vec2i(32, 16))
+    rs.CreatePixelAspectRatioAttr(2.0)
+    rs.CreateAspectRatioConformPolicyAttr(UsdRender.Tokens.cropAperture)
+    stage.Save()
+    scene, _, _ = read_scene(path)
+    assert scene.resolution == (32, 16)
+    notes = "\n".join(scene.notes)
+    assert "/Warm.inputs:colorTemperature is ignored" in notes
+    assert (
+        "pixelAspectRatio 2 is ignored" in notes
+        and "aspectRatioConformPolicy cropAperture is ignored" in notes
+    )
+
+
+def test_guide_and_proxy_purposes_are_not_rendered_unless_picked(tmp_path):
+    """Plain curves render as USD renders by default: purposes default and render, never guide or proxy
+    (nor an inherited guide purpose, nor invisible prims). A prim named with --hair renders whatever its
+    purpose; below a named parent guides count too, proxies never."""
+    from pxr import Usd, UsdGeom
+
+    from hairtool.usd.scene_io import read_scene
+
+    path = _strands_stage(tmp_path / "purposes.usda", purposes=["default", "render", "guide", "proxy"])
+    stage = Usd.Stage.Open(str(path))
+    UsdGeom.Xform.Define(stage, "/Guides").CreatePurposeAttr(UsdGeom.Tokens.guide)
+    inherited = UsdGeom.BasisCurves.Define(stage, "/Guides/inherited")
+    inherited.CreateTypeAttr("linear")
+    inherited.CreatePointsAttr([(0, 0, 0), (0, 1, 0)])
+    inherited.CreateCurveVertexCountsAttr([2])
+    hidden = UsdGeom.BasisCurves.Define(stage, "/Groom/hidden")
+    hidden.CreateTypeAttr("linear")
+    hidden.CreatePointsAttr([(0, 0, 0), (0, 1, 0)])
+    hidden.CreateCurveVertexCountsAttr([2])
+    hidden.CreateVisibilityAttr(UsdGeom.Tokens.invisible)
+    stage.Save()
+    assert (
+        UsdGeom.Imageable(Usd.Stage.Open(str(path)).GetPrimAtPath("/Guides/inherited")).ComputePurpose()
+        == "guide"
+    )
+
+    assert read_scene(path)[2]["hair_prims"] == ("/Groom/default0", "/Groom/render1")
+    assert read_scene(path, hair="/Groom/guide2")[2]["hair_prims"] == ("/Groom/guide2",)
+    assert read_scene(path, hair="/Groom/proxy3")[2]["hair_prims"] == ("/Groom/proxy3",)
+    below = read_scene(path, hair="/Groom")[2]["hair_prims"]
+    assert below == ("/Groom/default0", "/Groom/render1", "/Groom/guide2")
+    assert read_scene(path, hair="/Guides")[2]["hair_prims"] == ("/Guides/inherited",)
+
+
+def test_a_bake_is_interpolated_whatever_the_purpose_of_its_prims(bakes, tmp_path):
+    """A bake output marks its guides and bake prims with purpose guide (issue 15): the bake is still found
+    and interpolated (it is data), and its guides are never rendered as hair."""
+    from pxr import Sdf, Usd, UsdGeom
+
+    import hairtool.usd  # noqa: F401  (schemas before the registry is built)
+    from hairtool.usd import schemas
+    from hairtool.usd.scene_io import read_scene
+
+    _, nohair = bakes
+    path = tmp_path / "guides_purpose.usdc"
+    layer = Sdf.Layer.CreateNew(str(path))
+    layer.TransferContent(Sdf.Layer.FindOrOpen(str(nohair)))
+    stage = Usd.Stage.Open(layer)
+    bake_prims = [p for p in stage.Traverse() if p.HasAPI(schemas.BAKE_API)]
+    assert len(bake_prims) == 1
+    bake = bake_prims[0]
+    guides = bake.GetRelationship("hairtool:bake:guides").GetTargets()
+    for prim in [bake, *(stage.GetPrimAtPath(g) for g in guides)]:
+        UsdGeom.Imageable(prim).CreatePurposeAttr(UsdGeom.Tokens.guide)
+    layer.Save()
+    _, curves, info = read_scene(path)
+    assert curves == [] and [b.path for b in info["baked"]] == [str(bake.GetPath())]
+    assert info["baked"][0].rest_guides.num_curves == 300

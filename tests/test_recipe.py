@@ -59,7 +59,13 @@ SPEC_DEFAULTS = {
         "stray_width": 0.5,
     },
     "widths": {"root": 0.08, "tip_ratio": 0.25, "taper_power": 1.0, "random_scale": 0.15},
-    "output": {"curve_type": "bspline", "points_per_child": 16, "float64": False, "chunk_children": 100000},
+    "output": {
+        "curve_type": "bspline",
+        "points_per_child": 16,
+        "float64": False,
+        "chunk_children": 100000,
+        "prim": "",
+    },
     "lod": [
         {
             "fraction": 1.0,
@@ -438,7 +444,7 @@ def test_overrides_are_validated_and_named(tmp_path, monkeypatch):
     assert (
         "[deviations].amplitude: 'big' is not of type 'number' (from override deviations.amplitude)" in text
     )
-    assert info.value.exit_code == 3
+    assert info.value.exit_code == 2
 
 
 def test_override_into_arrays_and_missing_sections():
@@ -463,7 +469,7 @@ def test_override_into_arrays_and_missing_sections():
 def test_bad_override_keys(overrides, message):
     with pytest.raises(RecipeError, match=re.escape(message)) as info:
         load_recipe(None, overrides)
-    assert info.value.exit_code == 3
+    assert info.value.exit_code == 2
 
 
 @pytest.mark.parametrize(
@@ -503,7 +509,7 @@ def test_bad_set_syntax(text, message):
     with pytest.raises(RecipeError) as info:
         parse_set_option(text)
     assert message in str(info.value)
-    assert info.value.exit_code == 3 and info.value.issues[0].rule == "set-syntax"
+    assert info.value.exit_code == 2 and info.value.issues[0].rule == "set-syntax"
 
 
 def test_set_value_that_parses_but_is_wrong_is_caught_by_the_schema():
@@ -730,7 +736,7 @@ def test_any_out_of_bounds_override_raises(key_value):
     section, name = key.split(".")
     assert f"<default recipe>: [{section}].{name}" in str(info.value)
     assert f"(from override {key})" in str(info.value)
-    assert info.value.exit_code == 3
+    assert info.value.exit_code == 2
 
 
 @st.composite

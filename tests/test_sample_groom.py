@@ -236,3 +236,26 @@ def test_animation(groom, animation):
     local30 = msg._rotate_y(animation[30.0].astype(np.float64), -float(msg.head_turn_angle(30.0)))
     moved = np.linalg.norm(local30[tip] - g.points[tip], axis=1)
     assert np.median(moved) > 0.5
+
+
+def test_the_sample_has_a_head_and_names_its_scalp(tmp_path):
+    """A head around the scalp (the first picture reads as hair on a head); the guides name their
+    scalp (``hairtool:scalp``), so two meshes need no --scalp; without that name they are ambiguous."""
+    from pxr import Usd, UsdGeom
+
+    from hairtool.errors import UsageError
+    from hairtool.usd import read_groom
+
+    sample = ROOT / "sample_assets" / "sample_groom.usda"
+    stage = Usd.Stage.Open(str(sample))
+    assert stage.GetPrimAtPath("/Groom/head").IsA(UsdGeom.Mesh)
+    groom, _ = read_groom(sample)
+    assert groom.scalp.mesh_names == ("/Groom/scalp",)
+    plain = tmp_path / "plain.usda"  # a copy without the relationship (the sample's layer untouched)
+    stage.Export(str(plain))
+    copy = Usd.Stage.Open(str(plain))
+    copy.GetPrimAtPath("/Groom/guides").RemoveProperty("hairtool:scalp")
+    copy.Save()
+    with pytest.raises(UsageError, match="2 Mesh prims"):
+        read_groom(plain)
+    assert read_groom(plain, scalp=["/Groom/scalp"])[0].scalp.mesh_names == ("/Groom/scalp",)

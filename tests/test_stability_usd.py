@@ -1,5 +1,6 @@
 """Stability suite, USD input: malformed files fuzzed through the CLI always exit 3 with a message
-naming the file (and the prim and attribute where the file parses), never a traceback, never output."""
+naming the file (and the prim and attribute where the file parses), never a traceback, never output;
+mistyped --guides/--scalp paths are read or exit 2 with one line naming them."""
 
 from __future__ import annotations
 
@@ -97,3 +98,43 @@ def test_valid_fixture_passes(cli, tmp_path):
     path.write_text(VALID)
     assert cli("validate", path).exit_code == 0
     assert cli("bake", path, "-o", tmp_path / "o.usdc", "--children", "50").exit_code == 0
+
+
+#: What a mistyped prim path is made of: names of the fixture's prims, separators, and characters
+#: that make a path invalid (space, brackets), a property (.) or a variant selection ({=}).
+PATH_PARTS = [
+    "/",
+    "Groom",
+    "guides",
+    "scalp",
+    "guide",
+    "Scalp",
+    ".",
+    "points",
+    " ",
+    "[",
+    "]",
+    "{",
+    "=",
+    "}",
+    "x",
+]
+
+
+@given(
+    st.lists(st.sampled_from(PATH_PARTS), max_size=8).map("".join), st.sampled_from(["--guides", "--scalp"])
+)
+def test_any_named_prim_path_is_read_or_a_one_line_usage_error(cli, tmp_path_factory, text, flag):
+    """Whatever is typed after --guides/--scalp: the prims are read (exit 0), or exit 2 with one line
+    naming the path and the flag (never 3, 1 or a traceback)."""
+    path = tmp_path_factory.mktemp("named") / "ok.usda"
+    path.write_text(VALID)
+    result = cli("validate", path, flag, text, "-q")
+    assert result.exit_code in (0, 2), (text, result.exit_code, result.stderr)
+    assert "Traceback" not in result.stderr and result.stdout == ""
+    if result.exit_code == 2:
+        lines = result.stderr.splitlines()
+        assert len(lines) == 1 and lines[0].startswith(f"hairtool: {path}:"), result.stderr
+        assert f"({flag} {text})" in lines[0] or f"{path}: {flag} {text!r}" in lines[0], lines[0]
+    else:
+        assert result.stderr == ""

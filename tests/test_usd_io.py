@@ -152,6 +152,31 @@ def test_round_trip_every_basis_wrap_and_widths(tmp_path, curve_type, basis, wra
     assert again.meters_per_unit == groom.meters_per_unit and again.up_axis == groom.up_axis
 
 
+@pytest.mark.parametrize(("curve_type", "basis", "wrap"), COMBOS)
+def test_end_points_the_wrap_repeats_are_no_zero_length_segments(tmp_path, curve_type, basis, wrap):
+    """Normalization repeats a pinned curve's end points (and wraps a periodic one): not in the data,
+    so not findings; a point the data repeats is, once, wherever it is (middle or end)."""
+    counts = np.array(_counts_for(basis, wrap))
+    points = RNG.normal(size=(counts.sum(), 3)).astype(np.float32)
+    stage = _stage(tmp_path / "clean.usda")
+    _curves(stage, "/Groom/guides", counts, points, curve_type, basis, wrap)
+    stage.Save()
+    _, findings = read_groom(tmp_path / "clean.usda")
+    assert not [f for f in findings if f.rule == "segment-length"]
+    # the second curve repeats a middle point, the third its last one: one segment each
+    repeated = points.copy()
+    second, third = counts[0], counts[0] + counts[1]
+    repeated[second + 4] = repeated[second + 3]
+    repeated[third + counts[2] - 1] = repeated[third + counts[2] - 2]
+    stage = _stage(tmp_path / "repeated.usda")
+    _curves(stage, "/Groom/guides", counts, repeated, curve_type, basis, wrap)
+    stage.Save()
+    _, findings = read_groom(tmp_path / "repeated.usda")
+    seg = [f for f in findings if f.rule == "segment-length"]
+    assert len(seg) == 1 and seg[0].examples == [1, 2] and seg[0].count == 2, seg
+    assert seg[0].message == "2 zero-length segments (repeated points) in 2 strands"
+
+
 def test_primvars_carried_through(tmp_path):
     stage = _stage(tmp_path / "in.usda")
     counts = [3, 4]
@@ -280,10 +305,27 @@ def test_prim_selection_rules(tmp_path):
     groom, _ = read_groom(tmp_path / "two.usda", guides=["/Groom/b", "/Groom/a"])
     assert groom.guides.group_names == ("/Groom/b", "/Groom/a")
     np.testing.assert_array_equal(groom.guides.group_ids, [0, 1])
-    with pytest.raises(InputError, match="no such prim"):
+    # named prims that are not usable: a usage error (exit 2) with the nearest prim of the type
+    with pytest.raises(UsageError, match=r"/Groom/nope: no such prim \(--guides /Groom/nope\)"):
         read_groom(tmp_path / "two.usda", guides=["/Groom/nope"])
-    with pytest.raises(InputError, match="not a BasisCurves"):
+    with pytest.raises(UsageError, match=r"is a Mesh, not a BasisCurves, and holds none"):
         read_groom(tmp_path / "two.usda", guides=["/Groom/scalp"])
+    with pytest.raises(UsageError, match=r"did you mean /Groom/scalp\?"):
+        read_groom(tmp_path / "two.usda", guides=["/Groom/a"], scalp=["/Groom/scalpp"])
+    with pytest.raises(UsageError, match=r"not an absolute prim path.*did you mean /Groom/b\?"):
+        read_groom(tmp_path / "two.usda", guides=["Groom/b"])
+    with pytest.raises(UsageError, match=r"names a property, not a prim.*did you mean /Groom/a\?"):
+        read_groom(tmp_path / "two.usda", guides=["/Groom/a.points"])
+    with pytest.raises(
+        UsageError, match=r"not a valid prim path.*BasisCurves prims here: /Groom/a, /Groom/b"
+    ):
+        read_groom(tmp_path / "two.usda", guides=["/x y z"])
+    with pytest.raises(UsageError, match=r"/Groom/a/x: no such prim.*did you mean /Groom/a\?"):
+        read_guide_points(tmp_path / "two.usda", ["/Groom/a/x"], [0.0])
+    # a stage without curves is invalid input (exit 3), not a usage error
+    _stage(tmp_path / "empty.usda").Save()
+    with pytest.raises(InputError, match="holds no BasisCurves prim"):
+        read_groom(tmp_path / "empty.usda")
     # siblings under a curves-only parent are one groom's groups
     stage = _stage(tmp_path / "groups.usda")
     UsdGeom.Scope.Define(stage, "/Groom/hair")

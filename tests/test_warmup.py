@@ -22,6 +22,9 @@ JOBS = [
     "preview (opaque, PNG)",
     "preview (translucent, EXR with depth and shadow)",
 ]
+#: With two cores or more: the bake's process, then this one's previews of the groom drawn as hair
+#: (while the bake runs), then the previews of the bake.
+PARALLEL_JOBS = [*JOBS[:2], "preview kernels (opaque)", "preview kernels (translucent)", *JOBS[2:]]
 
 #: The commands a user runs after the warmup, in one process: bake the sample with the example
 #: recipe, then preview the bake to PNG and to EXR with AOVs; prints the kernel counts of the process.
@@ -65,7 +68,7 @@ def test_the_warmup_groom_is_valid_hair():
 
 def test_after_a_warmup_nothing_compiles(sample_groom, tmp_path):
     first = _warmup()
-    assert [j["job"] for j in first["jobs"]] == JOBS
+    assert [j["job"] for j in first["jobs"]] == (PARALLEL_JOBS if first["parallel"] else JOBS)
     assert first["compiled"] + first["loaded"] >= 20, first  # every kernel module's kernels took part
     assert all(j["seconds"] >= 0 for j in first["jobs"]) and first["cache"], first
     second = _warmup()
@@ -83,3 +86,19 @@ def test_after_a_warmup_nothing_compiles(sample_groom, tmp_path):
 def test_kernel_cache_stats_count_this_process():
     stats = kernel_cache_stats()
     assert set(stats) == {"compiled", "loaded"} and min(stats.values()) >= 0
+
+
+def test_the_cold_start_benchmark_reports_compile_events(tmp_path):
+    """``benchmarks/bench_cold_start.py --quick``: one small command over an empty cache, its compile
+    events reported (timed figures are the benchmark's business, not the test's)."""
+    out = tmp_path / "cold.json"
+    run = subprocess.run(
+        [sys.executable, str(REPO / "benchmarks" / "bench_cold_start.py"), "--quick", "--json", str(out)],
+        capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert run.returncode == 0, run.stderr[-3000:]
+    (only,) = json.loads(out.read_text())["runs"]
+    assert only["cache"] == "empty" and only["signatures"] == len(only["events"]) > 0, only
+    kernels = [e for e in only["events"] if e["function"].startswith("kernels.")]
+    assert kernels and all(e["total"] >= e["self"] >= 0 for e in only["events"]), only["events"]
+    assert "compiling s" in run.stdout and kernels[0]["function"].removeprefix("kernels.") in run.stdout

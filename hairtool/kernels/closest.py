@@ -5,6 +5,8 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from hairtool.kernels.threads import parallel_range
+
 
 @nb.njit(cache=True)
 def _closest_on_triangle(px, py, pz, a, b, c):
@@ -59,15 +61,14 @@ def _closest_on_triangle(px, py, pz, a, b, c):
     return 1.0 - v - w, v, w
 
 
-@nb.njit(cache=True, parallel=True)
-def closest_points_kernel(queries, corners, cand_offsets, cand_faces, out_face, out_bary, out_dist2):
-    """For each query, the closest point over its candidate triangles.
+@nb.njit(cache=True, nogil=True)
+def _closest_points_kernel_part(
+    start, stop, worker, queries, corners, cand_offsets, cand_faces, out_face, out_bary, out_dist2
+):
+    """Serial part of :func:`closest_points_kernel`: its items (q) ``start:stop``; ``worker``
+    indexes per-thread scratch (:func:`hairtool.kernels.threads.parallel_range`)."""
 
-    queries (Q,3) float64; corners (F,3,3) float64; cand_offsets (Q+1,) int64 and cand_faces
-    (K,) int64 list each query's candidates. Writes out_face (Q,) int64 (-1: no candidate),
-    out_bary (Q,3) float64, out_dist2 (Q,) float64. Parallel over queries: each writes its row.
-    """
-    for q in nb.prange(queries.shape[0]):
+    for q in range(start, stop):
         px, py, pz = queries[q, 0], queries[q, 1], queries[q, 2]
         best = np.inf
         best_f = -1
@@ -94,3 +95,24 @@ def closest_points_kernel(queries, corners, cand_offsets, cand_faces, out_face, 
         out_bary[q, 1] = bv
         out_bary[q, 2] = bw
         out_dist2[q] = best
+
+
+def closest_points_kernel(queries, corners, cand_offsets, cand_faces, out_face, out_bary, out_dist2):
+    """For each query, the closest point over its candidate triangles.
+
+    queries (Q,3) float64; corners (F,3,3) float64; cand_offsets (Q+1,) int64 and cand_faces
+    (K,) int64 list each query's candidates. Writes out_face (Q,) int64 (-1: no candidate),
+    out_bary (Q,3) float64, out_dist2 (Q,) float64. Parallel over queries: each writes its row.
+    """
+    parallel_range(
+        _closest_points_kernel_part,
+        queries.shape[0],
+        queries,
+        corners,
+        cand_offsets,
+        cand_faces,
+        out_face,
+        out_bary,
+        out_dist2,
+        grain=64,
+    )

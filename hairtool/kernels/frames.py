@@ -27,15 +27,17 @@ So between consecutive samples the normal turns by at most twice the tangent's t
 smooth curve every step passes and the result is Wang's fourth-order accurate frame.
 
 Kernels take typed constants from the caller (``consts``) so that float32 work stays float32 (a
-Python float literal would promote it to float64).  Note for developers: numba's cache does not
-track callees in other modules, so after editing this file delete ``hairtool/kernels/__pycache__``
-(the tessellation kernel caches a compiled copy of :func:`transport_curve`).
+Python float literal would promote it to float64).  The kernels that inline these helpers from
+other modules are compiled afresh after an edit here: their cache key covers the modules they
+import (:mod:`hairtool.cache`).
 """
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
+
+from hairtool.kernels.threads import parallel_range
 
 #: fastmath flags that keep IEEE semantics for NaN/inf and comparisons (no 'nnan', 'ninf', 'afn').
 FASTMATH = {"contract", "arcp", "nsz"}
@@ -368,15 +370,14 @@ def fix_tangents(pts, tan, start, stop, lo, hi, fx, fy, fz, pos_tol2):
             tan[i, 2] = fz
 
 
-@njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
-def polyline_tangents_kernel(points, offsets, fallback, consts, out_tan):
-    """Unit tangents of polylines: central chord (one-sided at the ends), with the chord fallback.
+@njit(cache=True, nogil=True, fastmath=FASTMATH, error_model="numpy")
+def _polyline_tangents_kernel_part(start, stop, worker, points, offsets, fallback, consts, out_tan):
+    """Serial part of :func:`polyline_tangents_kernel`: its items (blk) ``start:stop``; ``worker``
+    indexes per-thread scratch (:func:`hairtool.kernels.threads.parallel_range`)."""
 
-    points (P,3), offsets (C+1,), fallback (C,3) unit, out_tan (P,3) in the compute dtype.
-    """
     num_curves = len(offsets) - 1
     one = consts[ONE]
-    for blk in prange((num_curves + BLOCK - 1) // BLOCK):
+    for blk in range(start, stop):
         for c in range(blk * BLOCK, min(num_curves, (blk + 1) * BLOCK)):
             start = offsets[c]
             stop = offsets[c + 1]
@@ -417,15 +418,31 @@ def polyline_tangents_kernel(points, offsets, fallback, consts, out_tan):
             )
 
 
-@njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
-def frames_kernel(points, tangents, offsets, reference, root_normals, consts, out_n, out_b):
-    """Rotation-minimizing frames of polylines with given unit tangents.
+def polyline_tangents_kernel(points, offsets, fallback, consts, out_tan):
+    """Unit tangents of polylines: central chord (one-sided at the ends), with the chord fallback.
 
-    points, tangents (P,3), offsets (C+1,), reference and root_normals (C,3) (zero rows: absent),
-    out_n, out_b (P,3) in the compute dtype.
+    points (P,3), offsets (C+1,), fallback (C,3) unit, out_tan (P,3) in the compute dtype.
     """
+    parallel_range(
+        _polyline_tangents_kernel_part,
+        -(-(len(offsets) - 1) // BLOCK),
+        points,
+        offsets,
+        fallback,
+        consts,
+        out_tan,
+    )
+
+
+@njit(cache=True, nogil=True, fastmath=FASTMATH, error_model="numpy")
+def _frames_kernel_part(
+    start, stop, worker, points, tangents, offsets, reference, root_normals, consts, out_n, out_b
+):
+    """Serial part of :func:`frames_kernel`: its items (blk) ``start:stop``; ``worker``
+    indexes per-thread scratch (:func:`hairtool.kernels.threads.parallel_range`)."""
+
     num_curves = len(offsets) - 1
-    for blk in prange((num_curves + BLOCK - 1) // BLOCK):
+    for blk in range(start, stop):
         for c in range(blk * BLOCK, min(num_curves, (blk + 1) * BLOCK)):
             start = offsets[c]
             stop = offsets[c + 1]
@@ -452,3 +469,23 @@ def frames_kernel(points, tangents, offsets, reference, root_normals, consts, ou
                 out_n,
                 out_b,
             )
+
+
+def frames_kernel(points, tangents, offsets, reference, root_normals, consts, out_n, out_b):
+    """Rotation-minimizing frames of polylines with given unit tangents.
+
+    points, tangents (P,3), offsets (C+1,), reference and root_normals (C,3) (zero rows: absent),
+    out_n, out_b (P,3) in the compute dtype.
+    """
+    parallel_range(
+        _frames_kernel_part,
+        -(-(len(offsets) - 1) // BLOCK),
+        points,
+        tangents,
+        offsets,
+        reference,
+        root_normals,
+        consts,
+        out_n,
+        out_b,
+    )

@@ -6,6 +6,7 @@ import numba as nb
 import numpy as np
 
 from hairtool.kernels.scratch import thread_rows
+from hairtool.kernels.threads import parallel_range
 
 
 def to_soa(a: np.ndarray) -> np.ndarray:
@@ -25,8 +26,11 @@ def make_scratch(num_samples: int) -> np.ndarray:
     return np.zeros((thread_rows(), 6, padded), np.float64)
 
 
-@nb.njit(cache=True, parallel=True, fastmath=True, _nrt=False)
-def interpolate_kernel(
+@nb.njit(cache=True, nogil=True, fastmath=True, _nrt=False)
+def _interpolate_kernel_part(
+    start,
+    stop,
+    worker,
     guide_p,
     guide_t,
     guide_n,
@@ -54,35 +58,13 @@ def interpolate_kernel(
     out_points,
     out_widths,
 ):
-    """Write S points and widths per child (parallel over children; each child writes its own rows).
+    """Serial part of :func:`interpolate_kernel`: its items (c) ``start:stop``; ``worker``
+    indexes per-thread scratch (:func:`hairtool.kernels.threads.parallel_range`)."""
 
-    guide_p/t/n/b (G,3,S) float64: resampled guide shapes and frames, one row per component
-    (:func:`to_soa`); clump_p/n/b (K,3,S) likewise for clump centres. child_guides (N,3) int,
-    child_weights (N,3), child_offsets (N,3,3): the child root offset from each guide's root in
-    that guide's rest root frame (T, N, B components). child_clump (N,), clump_uv (N,2) offset in
-    the centre frame, clump_delta_local (N,3) root correction in the centre's root frame,
-    clump_frame0 (K,3,3) the centres' root frames (rows T, N, B), profile (S,) clump radius scale
-    along the length. combination (N,). deviation (N,M,2), envelope (S,) = s^power, modes_table
-    (M,S), guide_length (G,). width_root scalar, width_scale (N,), width_profile (S,). scratch
-    (threads,6,S' >= S) float64 (:func:`make_scratch`). out_points (N,S,3), out_widths (N,S).
-
-    Per child and sample, with alpha the combination, m_j = w_j (1 - alpha) and (du, dv) the
-    deviation at s, the point is
-
-        sum_j [ m_j p_j + m_j o_t,j T_j + (m_j o_n,j + w_j du) N_j + (m_j o_b,j + w_j dv) B_j ]
-        + alpha (c + r (u N_c + v B_c) + delta)
-
-    Every loop over the samples reads contiguous rows, so LLVM vectorizes it (about a third less
-    time than a loop over samples with the three components inside); the sums are written as
-    balanced trees (a chain of 15 dependent multiply-adds is latency-bound). A child's x, y, z
-    rows go to this thread's scratch and are interleaved into out_points at the end. The arithmetic
-    is float64 whatever the type of the per-child data and outputs (rounded once, on store).
-    """
-    n_children = out_points.shape[0]
     n_samples = out_points.shape[1]
     n_modes = modes_table.shape[0]
-    for c in nb.prange(n_children):
-        tid = nb.get_thread_id()
+    for c in range(start, stop):
+        tid = worker
         du = scratch[tid, 0]
         dv = scratch[tid, 1]
         alpha = combination[c]
@@ -137,3 +119,88 @@ def interpolate_kernel(
             out_points[c, s, 1] = ay[s]
             out_points[c, s, 2] = az[s]
             out_widths[c, s] = ws * width_profile[s]
+
+
+def interpolate_kernel(
+    guide_p,
+    guide_t,
+    guide_n,
+    guide_b,
+    clump_p,
+    clump_n,
+    clump_b,
+    child_guides,
+    child_weights,
+    child_offsets,
+    child_clump,
+    clump_uv,
+    clump_delta_local,
+    clump_frame0,
+    profile,
+    combination,
+    deviation,
+    envelope,
+    modes_table,
+    guide_length,
+    width_root,
+    width_scale,
+    width_profile,
+    scratch,
+    out_points,
+    out_widths,
+):
+    """Write S points and widths per child (parallel over children; each child writes its own rows).
+
+    guide_p/t/n/b (G,3,S) float64: resampled guide shapes and frames, one row per component
+    (:func:`to_soa`); clump_p/n/b (K,3,S) likewise for clump centres. child_guides (N,3) int,
+    child_weights (N,3), child_offsets (N,3,3): the child root offset from each guide's root in
+    that guide's rest root frame (T, N, B components). child_clump (N,), clump_uv (N,2) offset in
+    the centre frame, clump_delta_local (N,3) root correction in the centre's root frame,
+    clump_frame0 (K,3,3) the centres' root frames (rows T, N, B), profile (S,) clump radius scale
+    along the length. combination (N,). deviation (N,M,2), envelope (S,) = s^power, modes_table
+    (M,S), guide_length (G,). width_root scalar, width_scale (N,), width_profile (S,). scratch
+    (threads,6,S' >= S) float64 (:func:`make_scratch`). out_points (N,S,3), out_widths (N,S).
+
+    Per child and sample, with alpha the combination, m_j = w_j (1 - alpha) and (du, dv) the
+    deviation at s, the point is
+
+        sum_j [ m_j p_j + m_j o_t,j T_j + (m_j o_n,j + w_j du) N_j + (m_j o_b,j + w_j dv) B_j ]
+        + alpha (c + r (u N_c + v B_c) + delta)
+
+    Every loop over the samples reads contiguous rows, so LLVM vectorizes it (about a third less
+    time than a loop over samples with the three components inside); the sums are written as
+    balanced trees (a chain of 15 dependent multiply-adds is latency-bound). A child's x, y, z
+    rows go to this thread's scratch and are interleaved into out_points at the end. The arithmetic
+    is float64 whatever the type of the per-child data and outputs (rounded once, on store).
+    """
+    parallel_range(
+        _interpolate_kernel_part,
+        out_points.shape[0],
+        guide_p,
+        guide_t,
+        guide_n,
+        guide_b,
+        clump_p,
+        clump_n,
+        clump_b,
+        child_guides,
+        child_weights,
+        child_offsets,
+        child_clump,
+        clump_uv,
+        clump_delta_local,
+        clump_frame0,
+        profile,
+        combination,
+        deviation,
+        envelope,
+        modes_table,
+        guide_length,
+        width_root,
+        width_scale,
+        width_profile,
+        scratch,
+        out_points,
+        out_widths,
+        grain=64,
+    )

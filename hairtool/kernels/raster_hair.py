@@ -35,13 +35,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import get_thread_id, njit, prange
+from numba import njit
 
 from hairtool.kernels.shade import (
     CALL,
     INLINE,
-    KERNEL,
     L_SLOT,
+    RANGE,
     _eye_vector,
     hash_u01,
     mix64,
@@ -49,10 +49,7 @@ from hairtool.kernels.shade import (
     shade_mesh,
 )
 from hairtool.kernels.shadow import pcf_visibility, receiver_offset
-
-# numba's cache (cache=True) keys a kernel on the contents of the file that defines it, not on the
-# helpers it inlines from shade.py / shadow.py: change this stamp whenever those helpers change, or
-# a stale cached kernel keeps the old shading. Stamp: shading with dome and rect lights; shifts as rotations; receiver offset.
+from hairtool.kernels.threads import parallel_range
 
 VIEW_FIELDS = 6
 V_WIDTH, V_HEIGHT, V_NEAR, V_FAR, V_PERSP, V_WSCALE = range(VIEW_FIELDS)
@@ -69,6 +66,10 @@ COL_CHUNK = 64
 MODE_ALPHA_TO_COVERAGE = 0
 MODE_KBUFFER = 1
 
+#: A helper typed once and inlined by LLVM into each caller (numba's own inlining, ``INLINE``, types
+#: and lowers every inlined copy again: for a helper this size at three call sites, seconds).
+FORCE = {"cache": True, "error_model": "numpy", "_nrt": False, "forceinline": True}
+
 
 # ---------------------------------------------------------------------------------------- projection
 @njit(**INLINE)
@@ -84,17 +85,26 @@ def project_point(clip, depth_row, view, x, y, z):
     return sx, sy, depth, inv
 
 
-@njit(**KERNEL)
-def project_vertices_kernel(points, widths, clip, depth_row, view, out):
-    """Fill ``screen`` (S, 4) float32 from points (S, 3) and widths (S,) (vertices behind the
-    camera get their depth only; segments touching them are clipped from world positions)."""
+@njit(**RANGE)
+def _project_vertices_kernel_part(start, stop, worker, points, widths, clip, depth_row, view, out):
+    """Serial part of :func:`project_vertices_kernel`: its items (i) ``start:stop``; ``worker``
+    indexes per-thread scratch (:func:`hairtool.kernels.threads.parallel_range`)."""
+
     wscale = view[V_WSCALE]
-    for i in prange(points.shape[0]):
+    for i in range(start, stop):
         sx, sy, depth, inv = project_point(clip, depth_row, view, points[i, 0], points[i, 1], points[i, 2])
         out[i, 0] = sx
         out[i, 1] = sy
         out[i, 2] = depth
         out[i, 3] = widths[i] * wscale * inv
+
+
+def project_vertices_kernel(points, widths, clip, depth_row, view, out):
+    """Fill ``screen`` (S, 4) float32 from points (S, 3) and widths (S,) (vertices behind the
+    camera get their depth only; segments touching them are clipped from world positions)."""
+    parallel_range(
+        _project_vertices_kernel_part, points.shape[0], points, widths, clip, depth_row, view, out, grain=4096
+    )
 
 
 @njit(**INLINE)
@@ -304,12 +314,28 @@ def tile_box(lo_x, lo_y, hi_x, hi_y, view, tile_samples, ntx, nty, box, i):
     box[i, 3] = min(nty - 1, int(math.floor(hi_y / tile_samples)))
 
 
-@njit(**KERNEL)
-def run_tiles_kernel(
-    runs, screen, points, widths, clip, depth_row, view, analytic, tile_samples, ntx, nty, box
+@njit(**RANGE)
+def _run_tiles_kernel_part(
+    start,
+    stop,
+    worker,
+    runs,
+    screen,
+    points,
+    widths,
+    clip,
+    depth_row,
+    view,
+    analytic,
+    tile_samples,
+    ntx,
+    nty,
+    box,
 ):
-    """box (R, 4) int32: the tiles that each run's visible segments can cover (:func:`tile_box`)."""
-    for r in prange(runs.shape[0]):
+    """Serial part of :func:`run_tiles_kernel`: its items (r) ``start:stop``; ``worker``
+    indexes per-thread scratch (:func:`hairtool.kernels.threads.parallel_range`)."""
+
+    for r in range(start, stop):
         ok, lo_x, lo_y, hi_x, hi_y = run_bounds(
             r, runs, screen, points, widths, clip, depth_row, view, analytic
         )
@@ -319,10 +345,35 @@ def run_tiles_kernel(
             tile_box(lo_x, lo_y, hi_x, hi_y, view, tile_samples, ntx, nty, box, r)
 
 
-@njit(**KERNEL)
-def triangle_tiles_kernel(tri_screen, view, tile_samples, ntx, nty, box):
-    """box (F, 4) int32: the tiles that each projected triangle's (F, 3, 3) bounding box touches."""
-    for f in prange(tri_screen.shape[0]):
+def run_tiles_kernel(
+    runs, screen, points, widths, clip, depth_row, view, analytic, tile_samples, ntx, nty, box
+):
+    """box (R, 4) int32: the tiles that each run's visible segments can cover (:func:`tile_box`)."""
+    parallel_range(
+        _run_tiles_kernel_part,
+        runs.shape[0],
+        runs,
+        screen,
+        points,
+        widths,
+        clip,
+        depth_row,
+        view,
+        analytic,
+        tile_samples,
+        ntx,
+        nty,
+        box,
+        grain=256,
+    )
+
+
+@njit(**RANGE)
+def _triangle_tiles_kernel_part(start, stop, worker, tri_screen, view, tile_samples, ntx, nty, box):
+    """Serial part of :func:`triangle_tiles_kernel`: its items (f) ``start:stop``; ``worker``
+    indexes per-thread scratch (:func:`hairtool.kernels.threads.parallel_range`)."""
+
+    for f in range(start, stop):
         lo_x = min(tri_screen[f, 0, 0], min(tri_screen[f, 1, 0], tri_screen[f, 2, 0]))
         hi_x = max(tri_screen[f, 0, 0], max(tri_screen[f, 1, 0], tri_screen[f, 2, 0]))
         lo_y = min(tri_screen[f, 0, 1], min(tri_screen[f, 1, 1], tri_screen[f, 2, 1]))
@@ -333,12 +384,27 @@ def triangle_tiles_kernel(tri_screen, view, tile_samples, ntx, nty, box):
             tile_box(lo_x, lo_y, hi_x, hi_y, view, tile_samples, ntx, nty, box, f)
 
 
-@njit(**KERNEL)
-def bin_boxes_kernel(chunk_bounds, box, ntx, fill, counts, cursor, items):
-    """Count (fill=False: counts[chunk, tile] += 1) or list (fill=True: items[cursor[chunk, tile]++] = i)
-    the items (runs or triangles) whose tile box (:func:`tile_box`) holds each tile. Chunks are fixed
-    ranges of items, so each tile's list is in ascending item order and no two threads write alike."""
-    for ch in prange(len(chunk_bounds) - 1):
+def triangle_tiles_kernel(tri_screen, view, tile_samples, ntx, nty, box):
+    """box (F, 4) int32: the tiles that each projected triangle's (F, 3, 3) bounding box touches."""
+    parallel_range(
+        _triangle_tiles_kernel_part,
+        tri_screen.shape[0],
+        tri_screen,
+        view,
+        tile_samples,
+        ntx,
+        nty,
+        box,
+        grain=256,
+    )
+
+
+@njit(**RANGE)
+def _bin_boxes_kernel_part(start, stop, worker, chunk_bounds, box, ntx, fill, counts, cursor, items):
+    """Serial part of :func:`bin_boxes_kernel`: its items (ch) ``start:stop``; ``worker``
+    indexes per-thread scratch (:func:`hairtool.kernels.threads.parallel_range`)."""
+
+    for ch in range(start, stop):
         for i in range(chunk_bounds[ch], chunk_bounds[ch + 1]):
             if box[i, 0] < 0:
                 continue
@@ -352,6 +418,15 @@ def bin_boxes_kernel(chunk_bounds, box, ntx, fill, counts, cursor, items):
                         counts[ch, t] += 1
 
 
+def bin_boxes_kernel(chunk_bounds, box, ntx, fill, counts, cursor, items):
+    """Count (fill=False: counts[chunk, tile] += 1) or list (fill=True: items[cursor[chunk, tile]++] = i)
+    the items (runs or triangles) whose tile box (:func:`tile_box`) holds each tile. Chunks are fixed
+    ranges of items, so each tile's list is in ascending item order and no two threads write alike."""
+    parallel_range(
+        _bin_boxes_kernel_part, len(chunk_bounds) - 1, chunk_bounds, box, ntx, fill, counts, cursor, items
+    )
+
+
 # ---------------------------------------------------------------------------------------- triangles
 @njit(**INLINE)
 def edge_function(x0, y0, x1, y1, px, py):
@@ -361,6 +436,45 @@ def edge_function(x0, y0, x1, y1, px, py):
     if x0 > x1 or (x0 == x1 and y0 > y1):
         return -((x0 - x1) * (py - y1) - (y0 - y1) * (px - x1))
     return (x1 - x0) * (py - y0) - (y1 - y0) * (px - x0)
+
+
+@njit(**INLINE)
+def triangle_sample(ax, ay, az, bx, by, bz, cx, cy, cz, inv_area, px, py, persp):
+    """(inside, depth, b1, b2) of the sample centre (px, py) in a projected triangle (corners' sample
+    x, y and view depth; inv_area = 1 / twice its signed area): inside 1.0 or 0.0, and there the
+    depth and the perspective-correct barycentrics of corners 1 and 2.
+
+    Barycentrics by edge functions, sign-normalized by the area. Each edge function is evaluated from
+    its two ends in a canonical order (:func:`edge_function`), so the two triangles of a shared edge
+    get exactly opposite values there: a sample centre on it is claimed by at least one (no cracks;
+    the depth test keeps one). (One return statement, as :func:`segment_screen`.)
+    """
+    wa = edge_function(bx, by, cx, cy, px, py) * inv_area
+    wb = edge_function(cx, cy, ax, ay, px, py) * inv_area
+    wc = edge_function(ax, ay, bx, by, px, py) * inv_area
+    inside = 0.0
+    z = np.inf
+    b1 = 0.0
+    b2 = 0.0
+    if not (wa < 0.0 or wb < 0.0 or wc < 0.0):
+        inside = 1.0
+        norm = wa + wb + wc  # 1 up to rounding
+        wa /= norm
+        wb /= norm
+        wc /= norm
+        if persp:
+            ia = wa / az
+            ib = wb / bz
+            ic = wc / cz
+            s = ia + ib + ic
+            z = 1.0 / s
+            b1 = ib / s
+            b2 = ic / s
+        else:
+            z = wa * az + wb * bz + wc * cz
+            b1 = wb
+            b2 = wc
+    return inside, z, b1, b2
 
 
 @njit(**CALL)
@@ -387,32 +501,12 @@ def raster_triangles_in_tile(
         for iy in range(lo_y, hi_y + 1):
             py = iy + 0.5
             for ix in range(lo_x, hi_x + 1):
-                px = ix + 0.5
-                # barycentrics by edge functions, sign-normalized by the area. Each edge function is
-                # evaluated from its two ends in a canonical order (edge_function), so the two
-                # triangles of a shared edge get exactly opposite values there: a sample centre on
-                # it is claimed by at least one (no cracks; the depth test keeps one)
-                wa = edge_function(bx, by, cx, cy, px, py) * inv_area
-                wb = edge_function(cx, cy, ax, ay, px, py) * inv_area
-                wc = edge_function(ax, ay, bx, by, px, py) * inv_area
-                if wa < 0.0 or wb < 0.0 or wc < 0.0:
+                # inside (watertight shared edges), depth and barycentrics: triangle_sample
+                inside, z, b1, b2 = triangle_sample(
+                    ax, ay, az, bx, by, bz, cx, cy, cz, inv_area, ix + 0.5, py, persp
+                )
+                if inside == 0.0:
                     continue
-                norm = wa + wb + wc  # 1 up to rounding
-                wa /= norm
-                wb /= norm
-                wc /= norm
-                if persp:
-                    ia = wa / az
-                    ib = wb / bz
-                    ic = wc / cz
-                    s = ia + ib + ic
-                    z = 1.0 / s
-                    b1 = ib / s
-                    b2 = ic / s
-                else:
-                    z = wa * az + wb * bz + wc * cz
-                    b1 = wb
-                    b2 = wc
                 s_idx = (iy - sy0) * stride + (ix - sx0)
                 if z < zbuf[s_idx]:
                     zbuf[s_idx] = z
@@ -635,7 +729,7 @@ def key_depth(key, persp):
     return -key
 
 
-@njit(**INLINE)
+@njit(**FORCE)
 def _fragment(
     ix,
     iy,
@@ -775,8 +869,11 @@ def _bucket(v, lo, scale, nb):
 
 
 # ---------------------------------------------------------------------------------------- the tile kernel
-@njit(**KERNEL)
-def raster_tiles_kernel(
+@njit(**RANGE)
+def _raster_tiles_kernel_part(
+    start,
+    stop,
+    worker,
     mode,
     n,
     kmax,
@@ -849,24 +946,9 @@ def raster_tiles_kernel(
     out_depth,
     out_shadow,
 ):
-    """Rasterize, composite and box-filter every tile into out_rgba (H, W, 4) float32 (linear RGB
-    premultiplied by A, A the coverage) and out_depth (H, W) float32 (nearest view depth, inf);
-    out_shadow (H, W) float32, or (0, 0) when not asked for: the visibility from the light of shadow
-    slot 0 that the shading used at the pixel's front-most sample (1 where nothing was drawn).
+    """Serial part of :func:`raster_tiles_kernel`: its items (oi) ``start:stop``; ``worker``
+    indexes per-thread scratch (:func:`hairtool.kernels.threads.parallel_range`)."""
 
-    Coverage: a ribbon at most one sample high in every column it crosses is "thin": each column gets
-    its exact covered area (width x column height), on the sample holding the axis (alpha to
-    coverage) or split between the two nearest by a tent (k-buffer, Wu's lines). Wider ribbons give
-    every sample the exact area of its box inside the strip (:func:`strip_coverage`).
-
-    mode MODE_ALPHA_TO_COVERAGE: one hair fragment per sample, the nearest whose alpha beats a
-    stratified per-(strand, pixel) threshold (no sorting of fragments; when ``run_near`` (R,) gives
-    each run's nearest depth, a tile takes its runs front to back, :func:`front_to_back`, so that
-    most fragments fail the depth test first; empty: list order). MODE_KBUFFER: the kmax nearest fragments
-    per sample in depth order, blended front to back, and every other fragment accumulated into an
-    order-independent tail (alpha-weighted mean of per-vertex colours; its total transmittance is
-    exact) composited behind them.
-    """
     height, width = out_depth.shape
     ts = tile * n
     ntx = (width + tile - 1) // tile
@@ -890,9 +972,9 @@ def raster_tiles_kernel(
             if lights[k, L_SLOT] == 0.0:
                 k0 = k
                 break
-    for oi in prange(len(tile_order)):
+    for oi in range(start, stop):
         t = tile_order[oi]
-        tid = get_thread_id()
+        tid = worker
         tx = t % ntx
         ty = t // ntx
         sx0 = tx * ts
@@ -1061,7 +1143,7 @@ def raster_tiles_kernel(
                                     limits,
                                     hash_strand,
                                     persp,
-                                    False,
+                                    kbuffer,  # (False here: the same signature as the other calls)
                                     opacity_per_vertex,
                                     front,
                                     frag_z,
@@ -1309,9 +1391,175 @@ def raster_tiles_kernel(
                     out_shadow[py, px] = vis_front
 
 
+def raster_tiles_kernel(
+    mode,
+    n,
+    kmax,
+    tile,
+    tile_order,
+    # hair
+    runs,
+    seg_start,
+    seg_curve,
+    seg_last,
+    screen,
+    points,
+    widths,
+    tangents,
+    colors,
+    color_per_vertex,
+    opacity,
+    opacity_per_vertex,
+    strand_ids,
+    clip,
+    depth_row,
+    view,
+    hair_offsets,
+    hair_items,
+    run_near,
+    # meshes
+    tri_screen,
+    tri_corners,
+    tri_normals,
+    tri_colors,
+    mesh_offsets,
+    mesh_items,
+    # shading
+    vertex_vis,
+    per_pixel_shadow,
+    vertex_rgb,
+    bias,
+    noise_amount,
+    seed,
+    eye,
+    lights,
+    material,
+    smaps,
+    light_clip,
+    light_depth_row,
+    light_params,
+    taps,
+    # per-thread scratch (see hairtool.preview.render.tile_scratch)
+    s_mesh_z,
+    s_mesh_f,
+    s_mesh_b1,
+    s_mesh_b2,
+    s_front,
+    s_frag_z,
+    s_frag_a,
+    s_frag_seg,
+    s_frag_u,
+    s_frag_n,
+    s_tail_rgb,
+    s_tail_sum,
+    s_tail_trans,
+    s_vis,
+    s_lut,
+    s_colf,
+    s_coli,
+    s_order,
+    s_buckets,
+    # output
+    out_rgba,
+    out_depth,
+    out_shadow,
+):
+    """Rasterize, composite and box-filter every tile into out_rgba (H, W, 4) float32 (linear RGB
+    premultiplied by A, A the coverage) and out_depth (H, W) float32 (nearest view depth, inf);
+    out_shadow (H, W) float32, or (0, 0) when not asked for: the visibility from the light of shadow
+    slot 0 that the shading used at the pixel's front-most sample (1 where nothing was drawn).
+
+    Coverage: a ribbon at most one sample high in every column it crosses is "thin": each column gets
+    its exact covered area (width x column height), on the sample holding the axis (alpha to
+    coverage) or split between the two nearest by a tent (k-buffer, Wu's lines). Wider ribbons give
+    every sample the exact area of its box inside the strip (:func:`strip_coverage`).
+
+    mode MODE_ALPHA_TO_COVERAGE: one hair fragment per sample, the nearest whose alpha beats a
+    stratified per-(strand, pixel) threshold (no sorting of fragments; when ``run_near`` (R,) gives
+    each run's nearest depth, a tile takes its runs front to back, :func:`front_to_back`, so that
+    most fragments fail the depth test first; empty: list order). MODE_KBUFFER: the kmax nearest fragments
+    per sample in depth order, blended front to back, and every other fragment accumulated into an
+    order-independent tail (alpha-weighted mean of per-vertex colours; its total transmittance is
+    exact) composited behind them.
+    """
+    parallel_range(
+        _raster_tiles_kernel_part,
+        len(tile_order),
+        mode,
+        n,
+        kmax,
+        tile,
+        tile_order,
+        runs,
+        seg_start,
+        seg_curve,
+        seg_last,
+        screen,
+        points,
+        widths,
+        tangents,
+        colors,
+        color_per_vertex,
+        opacity,
+        opacity_per_vertex,
+        strand_ids,
+        clip,
+        depth_row,
+        view,
+        hair_offsets,
+        hair_items,
+        run_near,
+        tri_screen,
+        tri_corners,
+        tri_normals,
+        tri_colors,
+        mesh_offsets,
+        mesh_items,
+        vertex_vis,
+        per_pixel_shadow,
+        vertex_rgb,
+        bias,
+        noise_amount,
+        seed,
+        eye,
+        lights,
+        material,
+        smaps,
+        light_clip,
+        light_depth_row,
+        light_params,
+        taps,
+        s_mesh_z,
+        s_mesh_f,
+        s_mesh_b1,
+        s_mesh_b2,
+        s_front,
+        s_frag_z,
+        s_frag_a,
+        s_frag_seg,
+        s_frag_u,
+        s_frag_n,
+        s_tail_rgb,
+        s_tail_sum,
+        s_tail_trans,
+        s_vis,
+        s_lut,
+        s_colf,
+        s_coli,
+        s_order,
+        s_buckets,
+        out_rgba,
+        out_depth,
+        out_shadow,
+    )
+
+
 # ---------------------------------------------------------------------------------------- shadow maps
-@njit(**KERNEL)
-def shadow_depth_tiles_kernel(
+@njit(**RANGE)
+def _shadow_depth_tiles_kernel_part(
+    start,
+    stop,
+    worker,
     tile,
     tile_order,
     runs,
@@ -1331,21 +1579,15 @@ def shadow_depth_tiles_kernel(
     s_bary,
     out,
 ):
-    """Nearest light-view depth per texel, out (R, R) float32 (+inf where empty), by tiles.
+    """Serial part of :func:`shadow_depth_tiles_kernel`: its items (oi) ``start:stop``; ``worker``
+    indexes per-thread scratch (:func:`hairtool.kernels.threads.parallel_range`)."""
 
-    Hair at most one texel wide is drawn as a one-texel line (the texel holding the axis in every
-    column it crosses), wider hair by point-sampling texel centres with the main pass's box coverage,
-    so every strand casts a shadow; triangles as in the main pass.
-    Zero-width strands cast nothing. s_zbuf, s_bary (T, tile^2) float32 and s_tri (T, tile^2) int32
-    are per-thread scratch (after a tile's triangles, s_tri and s_bary hold a thin line's columns:
-    at most tile of them).
-    """
     height, width = out.shape
     ntx = (width + tile - 1) // tile
     persp = view[V_PERSP] > 0.0
-    for oi in prange(len(tile_order)):
+    for oi in range(start, stop):
         t = tile_order[oi]
-        tid = get_thread_id()
+        tid = worker
         tx = t % ntx
         ty = t // ntx
         sx0 = tx * tile
@@ -1443,3 +1685,56 @@ def shadow_depth_tiles_kernel(
         for iy in range(sy0, sy1):
             for ix in range(sx0, sx1):
                 out[iy, ix] = zbuf[(iy - sy0) * stride + (ix - sx0)]
+
+
+def shadow_depth_tiles_kernel(
+    tile,
+    tile_order,
+    runs,
+    screen,
+    points,
+    widths,
+    clip,
+    depth_row,
+    view,
+    hair_offsets,
+    hair_items,
+    tri_screen,
+    mesh_offsets,
+    mesh_items,
+    s_zbuf,
+    s_tri,
+    s_bary,
+    out,
+):
+    """Nearest light-view depth per texel, out (R, R) float32 (+inf where empty), by tiles.
+
+    Hair at most one texel wide is drawn as a one-texel line (the texel holding the axis in every
+    column it crosses), wider hair by point-sampling texel centres with the main pass's box coverage,
+    so every strand casts a shadow; triangles as in the main pass.
+    Zero-width strands cast nothing. s_zbuf, s_bary (T, tile^2) float32 and s_tri (T, tile^2) int32
+    are per-thread scratch (after a tile's triangles, s_tri and s_bary hold a thin line's columns:
+    at most tile of them).
+    """
+    parallel_range(
+        _shadow_depth_tiles_kernel_part,
+        len(tile_order),
+        tile,
+        tile_order,
+        runs,
+        screen,
+        points,
+        widths,
+        clip,
+        depth_row,
+        view,
+        hair_offsets,
+        hair_items,
+        tri_screen,
+        mesh_offsets,
+        mesh_items,
+        s_zbuf,
+        s_tri,
+        s_bary,
+        out,
+    )

@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import numba as nb
 
+from hairtool.kernels.threads import parallel_range
+
 #: Fixed-point steps per texel (8 bits of subpixel precision, as GPU rasterizers use).
 SUBPIXEL = 256
 
@@ -39,21 +41,16 @@ def _owns(ax, ay, bx, by):
     return dy < 0 or (dy == 0 and dx > 0)
 
 
-@nb.njit(cache=True, parallel=True)
-def rasterize_uv_kernel(xy, corner_values, col_lo, col_hi, row_offsets, row_faces, image, coverage):
-    """Fill the texels whose centres lie inside each triangle.
+@nb.njit(cache=True, nogil=True)
+def _rasterize_uv_kernel_part(
+    start, stop, worker, xy, corner_values, col_lo, col_hi, row_offsets, row_faces, image, coverage
+):
+    """Serial part of :func:`rasterize_uv_kernel`: its items (row) ``start:stop``; ``worker``
+    indexes per-thread scratch (:func:`hairtool.kernels.threads.parallel_range`)."""
 
-    xy (F,3,2) int64 fixed-point pixel coordinates, positively oriented (edge functions > 0
-    inside, zero-area triangles removed); corner_values (F,3,K) float64; col_lo/col_hi (F,)
-    int64 inclusive column range of each triangle's bounding box (clipped to the image);
-    row_offsets (R+1,) int64 and row_faces (M,) int64: the triangles whose bounding box spans
-    each row, ascending. Writes image (R,R,K) float32 and coverage (R,R) float32 (1 covered),
-    which must start at 0. Parallel over rows: each row is written by one thread only.
-    """
-    num_rows = image.shape[0]
     num_channels = image.shape[2]
     half = SUBPIXEL // 2
-    for row in nb.prange(num_rows):
+    for row in range(start, stop):
         py = row * SUBPIXEL + half
         for k in range(row_offsets[row], row_offsets[row + 1]):
             f = row_faces[k]
@@ -91,16 +88,37 @@ def rasterize_uv_kernel(xy, corner_values, col_lo, col_hi, row_offsets, row_face
                 coverage[row, col] = 1.0
 
 
-@nb.njit(cache=True, parallel=True)
-def dilate_step_kernel(src, src_filled, dst, dst_filled):
-    """One dilation step: every unfilled texel with a filled 8-neighbour gets their mean.
+def rasterize_uv_kernel(xy, corner_values, col_lo, col_hi, row_offsets, row_faces, image, coverage):
+    """Fill the texels whose centres lie inside each triangle.
 
-    src (H,W,K) float32, src_filled (H,W) uint8; writes dst (H,W,K) float32 and dst_filled
-    (H,W) uint8 (filled texels are copied). Parallel over rows: each row of dst is written by
-    one thread, reading src only.
+    xy (F,3,2) int64 fixed-point pixel coordinates, positively oriented (edge functions > 0
+    inside, zero-area triangles removed); corner_values (F,3,K) float64; col_lo/col_hi (F,)
+    int64 inclusive column range of each triangle's bounding box (clipped to the image);
+    row_offsets (R+1,) int64 and row_faces (M,) int64: the triangles whose bounding box spans
+    each row, ascending. Writes image (R,R,K) float32 and coverage (R,R) float32 (1 covered),
+    which must start at 0. Parallel over rows: each row is written by one thread only.
     """
+    parallel_range(
+        _rasterize_uv_kernel_part,
+        image.shape[0],
+        xy,
+        corner_values,
+        col_lo,
+        col_hi,
+        row_offsets,
+        row_faces,
+        image,
+        coverage,
+    )
+
+
+@nb.njit(cache=True, nogil=True)
+def _dilate_step_kernel_part(start, stop, worker, src, src_filled, dst, dst_filled):
+    """Serial part of :func:`dilate_step_kernel`: its items (row) ``start:stop``; ``worker``
+    indexes per-thread scratch (:func:`hairtool.kernels.threads.parallel_range`)."""
+
     height, width, num_channels = src.shape
-    for row in nb.prange(height):
+    for row in range(start, stop):
         for col in range(width):
             # filled texels stay as they are
             if src_filled[row, col]:
@@ -127,3 +145,13 @@ def dilate_step_kernel(src, src_filled, dst, dst_filled):
                             total += src[r, q, c]
                 dst[row, col, c] = total / n
             dst_filled[row, col] = 1
+
+
+def dilate_step_kernel(src, src_filled, dst, dst_filled):
+    """One dilation step: every unfilled texel with a filled 8-neighbour gets their mean.
+
+    src (H,W,K) float32, src_filled (H,W) uint8; writes dst (H,W,K) float32 and dst_filled
+    (H,W) uint8 (filled texels are copied). Parallel over rows: each row of dst is written by
+    one thread, reading src only.
+    """
+    parallel_range(_dilate_step_kernel_part, src.shape[0], src, src_filled, dst, dst_filled)

@@ -5,10 +5,22 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from hairtool.kernels.threads import parallel_range
+
+
+def finite_bounds(points):
+    """(lo (3,), hi (3,), n_finite) over the rows of points (P, 3) whose coordinates are all finite.
+
+    The kernel always gets a read-only view: arrays read from USD are read-only and numba compiles a
+    signature per writeability, so one signature serves every caller."""
+    view = points.view()
+    view.flags.writeable = False
+    return _finite_bounds(view)
+
 
 @nb.njit(cache=True)
-def finite_bounds(points):
-    """(lo (3,), hi (3,), n_finite) over the rows of points (P, 3) whose coordinates are all finite."""
+def _finite_bounds(points):
+    """:func:`finite_bounds` of a read-only (P, 3) array."""
     lo = np.full(3, np.inf)
     hi = np.full(3, -np.inf)
     n = 0
@@ -27,10 +39,12 @@ def finite_bounds(points):
     return lo, hi, n
 
 
-@nb.njit(cache=True, parallel=True)
-def polyline_lengths(points, offsets, out):
-    """out[c] = length of the polyline points[offsets[c]:offsets[c+1]] (float64), parallel over curves."""
-    for c in nb.prange(offsets.shape[0] - 1):
+@nb.njit(cache=True, nogil=True)
+def _polyline_lengths_part(start, stop, worker, points, offsets, out):
+    """Serial part of :func:`polyline_lengths`: its items (c) ``start:stop``; ``worker``
+    indexes per-thread scratch (:func:`hairtool.kernels.threads.parallel_range`)."""
+
+    for c in range(start, stop):
         total = 0.0
         for i in range(offsets[c] + 1, offsets[c + 1]):
             dx = np.float64(points[i, 0]) - points[i - 1, 0]
@@ -38,3 +52,8 @@ def polyline_lengths(points, offsets, out):
             dz = np.float64(points[i, 2]) - points[i - 1, 2]
             total += np.sqrt(dx * dx + dy * dy + dz * dz)
         out[c] = total
+
+
+def polyline_lengths(points, offsets, out):
+    """out[c] = length of the polyline points[offsets[c]:offsets[c+1]] (float64), parallel over curves."""
+    parallel_range(_polyline_lengths_part, offsets.shape[0] - 1, points, offsets, out, grain=64)

@@ -3,19 +3,22 @@
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from hairtool.kernels.frames import FASTMATH
+from hairtool.kernels.threads import parallel_range
 
 #: Curves per parallel block.
 BLOCK = 64
 
 
-@njit(cache=True, parallel=True, fastmath=FASTMATH)
-def lengths_kernel(points, offsets, out):
-    """(C,) float64 arc length of each polyline; points (P,3), offsets (C+1,)."""
+@njit(cache=True, nogil=True, fastmath=FASTMATH)
+def _lengths_kernel_part(start, stop, worker, points, offsets, out):
+    """Serial part of :func:`lengths_kernel`: its items (blk) ``start:stop``; ``worker``
+    indexes per-thread scratch (:func:`hairtool.kernels.threads.parallel_range`)."""
+
     num_curves = len(offsets) - 1
-    for blk in prange((num_curves + BLOCK - 1) // BLOCK):
+    for blk in range(start, stop):
         for c in range(blk * BLOCK, min(num_curves, (blk + 1) * BLOCK)):
             total = 0.0
             for i in range(offsets[c] + 1, offsets[c + 1]):
@@ -24,6 +27,11 @@ def lengths_kernel(points, offsets, out):
                 dz = float(points[i, 2]) - float(points[i - 1, 2])
                 total += np.sqrt(dx * dx + dy * dy + dz * dz)
             out[c] = total
+
+
+def lengths_kernel(points, offsets, out):
+    """(C,) float64 arc length of each polyline; points (P,3), offsets (C+1,)."""
+    parallel_range(_lengths_kernel_part, -(-(len(offsets) - 1) // BLOCK), points, offsets, out)
 
 
 @njit(cache=True, fastmath=FASTMATH)
@@ -36,17 +44,14 @@ def _segment_length(points, i, ox, oy, oz, out):
     return np.sqrt(dx * dx + dy * dy + dz * dz)
 
 
-@njit(cache=True, parallel=True, fastmath=FASTMATH)
-def resample_kernel(points, offsets, out):
-    """Resample each polyline to S points equally spaced in arc length.
+@njit(cache=True, nogil=True, fastmath=FASTMATH)
+def _resample_kernel_part(start, stop, worker, points, offsets, out):
+    """Serial part of :func:`resample_kernel`: its items (blk) ``start:stop``; ``worker``
+    indexes per-thread scratch (:func:`hairtool.kernels.threads.parallel_range`)."""
 
-    points (P,3) float32/float64, offsets (C+1,), out (C,S,3) in the compute dtype (the
-    arithmetic's dtype too, on coordinates relative to the root).  Empty curves give NaN,
-    zero-length curves S roots.
-    """
     num_curves = len(offsets) - 1
     num_out = out.shape[1]
-    for blk in prange((num_curves + BLOCK - 1) // BLOCK):
+    for blk in range(start, stop):
         for c in range(blk * BLOCK, min(num_curves, (blk + 1) * BLOCK)):
             start = offsets[c]
             stop = offsets[c + 1]
@@ -105,6 +110,16 @@ def resample_kernel(points, offsets, out):
             out[c, num_out - 1, 2] = points[stop - 1, 2]
 
 
+def resample_kernel(points, offsets, out):
+    """Resample each polyline to S points equally spaced in arc length.
+
+    points (P,3) float32/float64, offsets (C+1,), out (C,S,3) in the compute dtype (the
+    arithmetic's dtype too, on coordinates relative to the root).  Empty curves give NaN,
+    zero-length curves S roots.
+    """
+    parallel_range(_resample_kernel_part, -(-(len(offsets) - 1) // BLOCK), points, offsets, out)
+
+
 @njit(cache=True)
 def _chord_ok(points, a, j, max_dist2, cos_max, slack2):
     """Whether the chord a -> j may replace vertices a+1 .. j-1 (float64 arithmetic).
@@ -148,16 +163,14 @@ def _chord_ok(points, a, j, max_dist2, cos_max, slack2):
     return True
 
 
-@njit(cache=True, parallel=True)
-def decimate_kernel(points, offsets, max_dist, cos_max, slack2, keep):
-    """Greedy LOD decimation: keep (P,) bool, True for kept vertices (roots and tips always).
+@njit(cache=True, nogil=True)
+def _decimate_kernel_part(start, stop, worker, points, offsets, max_dist, cos_max, slack2, keep):
+    """Serial part of :func:`decimate_kernel`: its items (blk) ``start:stop``; ``worker``
+    indexes per-thread scratch (:func:`hairtool.kernels.threads.parallel_range`)."""
 
-    points (P,3), offsets (C+1,), max_dist absolute, cos_max cosine of the angle tolerance,
-    slack2 squared relative rounding slack of the distance test.
-    """
     num_curves = len(offsets) - 1
     max_dist2 = max_dist * max_dist
-    for blk in prange((num_curves + BLOCK - 1) // BLOCK):
+    for blk in range(start, stop):
         for c in range(blk * BLOCK, min(num_curves, (blk + 1) * BLOCK)):
             start = offsets[c]
             stop = offsets[c + 1]
@@ -177,3 +190,21 @@ def decimate_kernel(points, offsets, max_dist, cos_max, slack2, keep):
                     j += 1
                 keep[best] = True
                 a = best
+
+
+def decimate_kernel(points, offsets, max_dist, cos_max, slack2, keep):
+    """Greedy LOD decimation: keep (P,) bool, True for kept vertices (roots and tips always).
+
+    points (P,3), offsets (C+1,), max_dist absolute, cos_max cosine of the angle tolerance,
+    slack2 squared relative rounding slack of the distance test.
+    """
+    parallel_range(
+        _decimate_kernel_part,
+        -(-(len(offsets) - 1) // BLOCK),
+        points,
+        offsets,
+        max_dist,
+        cos_max,
+        slack2,
+        keep,
+    )

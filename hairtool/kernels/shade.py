@@ -38,15 +38,20 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import get_thread_id, njit, prange
+from numba import njit
+
+from hairtool.kernels.threads import parallel_range
 
 #: numba options. Kernels run without reference counting (``_nrt=False``: they allocate nothing, every
 #: buffer comes from the wrapper) and the small helpers of their inner loops are inlined into them
 #: (a call passing arrays costs ~100 ns in numba: every array travels as an exploded struct and is
 #: reference counted). Division by zero gives inf/nan as in numpy, not an exception.
-INLINE = {"cache": True, "error_model": "numpy", "inline": "always"}
+INLINE = {"cache": True, "error_model": "numpy", "_nrt": False, "forceinline": True}
 CALL = {"cache": True, "error_model": "numpy", "_nrt": False}
 KERNEL = {"cache": True, "parallel": True, "error_model": "numpy", "_nrt": False}
+#: The serial part of a parallel kernel, run by threads on parts of a range without the GIL
+#: (:mod:`hairtool.kernels.threads`).
+RANGE = {"cache": True, "nogil": True, "error_model": "numpy", "_nrt": False}
 
 LIGHT_FIELDS = 12
 L_KIND, L_X, L_Y, L_Z, L_R, L_G, L_B, L_RADIUS2, L_SLOT, L_NX, L_NY, L_NZ = range(LIGHT_FIELDS)
@@ -102,11 +107,18 @@ def hash_u01(a, b, c, seed):
     return float(h >> np.uint64(11)) * (1.0 / 9007199254740992.0)
 
 
-@njit(**KERNEL)
+@njit(**RANGE)
+def _strand_bias_kernel_part(start, stop, worker, strand_ids, seed, amount, out):
+    """Serial part of :func:`strand_bias_kernel`: its items (c) ``start:stop``; ``worker``
+    indexes per-thread scratch (:func:`hairtool.kernels.threads.parallel_range`)."""
+
+    for c in range(start, stop):
+        out[c] = amount * (2.0 * hash_u01(strand_ids[c], 0x5EED, 0, seed) - 1.0)
+
+
 def strand_bias_kernel(strand_ids, seed, amount, out):
     """Per-strand tangent bias (C,) float32: uniform in [-amount, amount] radians, from the strand id."""
-    for c in prange(len(strand_ids)):
-        out[c] = amount * (2.0 * hash_u01(strand_ids[c], 0x5EED, 0, seed) - 1.0)
+    parallel_range(_strand_bias_kernel_part, len(strand_ids), strand_ids, seed, amount, out, grain=4096)
 
 
 # ---------------------------------------------------------------------------------------- terms
@@ -265,10 +277,12 @@ def shade_mesh(px, py, pz, nx, ny, nz, vx, vy, vz, br, bg, bb, vis, lights, mate
 
 
 # ---------------------------------------------------------------------------------------- batch kernels
-@njit(**KERNEL)
-def terms_kernel(tangents, to_light, to_eye, b1, b2, p1, p2, out):
-    """(N, 3) float64 diffuse, primary, secondary for rows of T, L, V (N, 3); for tests and tools."""
-    for i in prange(tangents.shape[0]):
+@njit(**RANGE)
+def _terms_kernel_part(start, stop, worker, tangents, to_light, to_eye, b1, b2, p1, p2, out):
+    """Serial part of :func:`terms_kernel`: its items (i) ``start:stop``; ``worker``
+    indexes per-thread scratch (:func:`hairtool.kernels.threads.parallel_range`)."""
+
+    for i in range(start, stop):
         d, s1, s2 = kajiya_kay_terms(
             tangents[i, 0],
             tangents[i, 1],
@@ -289,6 +303,13 @@ def terms_kernel(tangents, to_light, to_eye, b1, b2, p1, p2, out):
         out[i, 2] = s2
 
 
+def terms_kernel(tangents, to_light, to_eye, b1, b2, p1, p2, out):
+    """(N, 3) float64 diffuse, primary, secondary for rows of T, L, V (N, 3); for tests and tools."""
+    parallel_range(
+        _terms_kernel_part, tangents.shape[0], tangents, to_light, to_eye, b1, b2, p1, p2, out, grain=4096
+    )
+
+
 @njit(**INLINE)
 def _eye_vector(eye, persp, px, py, pz):
     """Unit vector from p toward the eye (perspective) or the camera's back axis (orthographic)."""
@@ -303,8 +324,11 @@ def _eye_vector(eye, persp, px, py, pz):
     return vx, vy, vz
 
 
-@njit(**KERNEL)
-def vertex_colors_kernel(
+@njit(**RANGE)
+def _vertex_colors_kernel_part(
+    start,
+    stop,
+    worker,
     points,
     tangents,
     offsets,
@@ -319,16 +343,12 @@ def vertex_colors_kernel(
     scratch,
     out,
 ):
-    """Shade every hair vertex (no per-pixel noise): (S, 3) float32 linear RGB.
+    """Serial part of :func:`vertex_colors_kernel`: its items (c) ``start:stop``; ``worker``
+    indexes per-thread scratch (:func:`hairtool.kernels.threads.parallel_range`)."""
 
-    points/tangents (S, 3); offsets (C+1,); colors (C or S, 3); vis (S, Ls) visibility per
-    shadowed light slot (Ls may be 0); bias (C,) or (0,) per-strand jitter (radians); eye (3,)
-    the eye position (perspective) or the unit back axis (orthographic); scratch (T, L) float64.
-    Parallel over strands.
-    """
     num_lights = lights.shape[0]
-    for c in prange(len(offsets) - 1):
-        light_vis = scratch[get_thread_id()]
+    for c in range(start, stop):
+        light_vis = scratch[worker]
         jitter = bias[c] if len(bias) else 0.0
         for i in range(offsets[c], offsets[c + 1]):
             px, py, pz = points[i, 0], points[i, 1], points[i, 2]
@@ -358,3 +378,45 @@ def vertex_colors_kernel(
             out[i, 0] = r
             out[i, 1] = g
             out[i, 2] = b
+
+
+def vertex_colors_kernel(
+    points,
+    tangents,
+    offsets,
+    colors,
+    color_per_vertex,
+    vis,
+    bias,
+    eye,
+    persp,
+    lights,
+    material,
+    scratch,
+    out,
+):
+    """Shade every hair vertex (no per-pixel noise): (S, 3) float32 linear RGB.
+
+    points/tangents (S, 3); offsets (C+1,); colors (C or S, 3); vis (S, Ls) visibility per
+    shadowed light slot (Ls may be 0); bias (C,) or (0,) per-strand jitter (radians); eye (3,)
+    the eye position (perspective) or the unit back axis (orthographic); scratch (T, L) float64.
+    Parallel over strands.
+    """
+    parallel_range(
+        _vertex_colors_kernel_part,
+        len(offsets) - 1,
+        points,
+        tangents,
+        offsets,
+        colors,
+        color_per_vertex,
+        vis,
+        bias,
+        eye,
+        persp,
+        lights,
+        material,
+        scratch,
+        out,
+        grain=64,
+    )

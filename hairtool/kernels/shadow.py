@@ -30,15 +30,18 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
+
+from hairtool.kernels.threads import parallel_range
 
 #: numba options. Kernels run without reference counting (``_nrt=False``: they allocate nothing, every
 #: buffer comes from the wrapper) and the small helpers of their inner loops are inlined into them
 #: (a call passing arrays costs ~100 ns in numba: every array travels as an exploded struct and is
 #: reference counted). Division by zero gives inf/nan as in numpy, not an exception.
-INLINE = {"cache": True, "error_model": "numpy", "inline": "always"}
+INLINE = {"cache": True, "error_model": "numpy", "_nrt": False, "forceinline": True}
 CALL = {"cache": True, "error_model": "numpy", "_nrt": False}
 KERNEL = {"cache": True, "parallel": True, "error_model": "numpy", "_nrt": False}
+RANGE = {"cache": True, "nogil": True, "error_model": "numpy", "_nrt": False}  # as shade.RANGE
 
 PARAM_FIELDS = 7
 P_PERSP, P_BIAS0, P_BIAS1, P_RADIUS, P_SIGMA, P_TEXEL0, P_TEXEL1 = range(PARAM_FIELDS)
@@ -157,17 +160,56 @@ def pcf_visibility(smap, clip, depth_row, params, taps, px, py, pz):
     return 1.0 - occluded / ntaps
 
 
-@njit(**KERNEL)
-def vertex_visibility_kernel(points, smap, clip, depth_row, params, taps, slot, out):
-    """out[:, slot] = visibility of every point (S, 3) from one light. Parallel over points."""
-    for i in prange(points.shape[0]):
+@njit(**RANGE)
+def _vertex_visibility_kernel_part(
+    start, stop, worker, points, smap, clip, depth_row, params, taps, slot, out
+):
+    """Serial part of :func:`vertex_visibility_kernel`: its items (i) ``start:stop``; ``worker``
+    indexes per-thread scratch (:func:`hairtool.kernels.threads.parallel_range`)."""
+
+    for i in range(start, stop):
         out[i, slot] = pcf_visibility(
             smap, clip, depth_row, params, taps, points[i, 0], points[i, 1], points[i, 2]
         )
 
 
-@njit(**KERNEL)
+def vertex_visibility_kernel(points, smap, clip, depth_row, params, taps, slot, out):
+    """out[:, slot] = visibility of every point (S, 3) from one light. Parallel over points."""
+    parallel_range(
+        _vertex_visibility_kernel_part,
+        points.shape[0],
+        points,
+        smap,
+        clip,
+        depth_row,
+        params,
+        taps,
+        slot,
+        out,
+        grain=1024,
+    )
+
+
+@njit(**RANGE)
+def _points_visibility_kernel_part(start, stop, worker, points, smap, clip, depth_row, params, taps, out):
+    """Serial part of :func:`points_visibility_kernel`: its items (i) ``start:stop``; ``worker``
+    indexes per-thread scratch (:func:`hairtool.kernels.threads.parallel_range`)."""
+
+    for i in range(start, stop):
+        out[i] = pcf_visibility(smap, clip, depth_row, params, taps, points[i, 0], points[i, 1], points[i, 2])
+
+
 def points_visibility_kernel(points, smap, clip, depth_row, params, taps, out):
     """(N,) visibility of points (N, 3) from one light (for tests and tools)."""
-    for i in prange(points.shape[0]):
-        out[i] = pcf_visibility(smap, clip, depth_row, params, taps, points[i, 0], points[i, 1], points[i, 2])
+    parallel_range(
+        _points_visibility_kernel_part,
+        points.shape[0],
+        points,
+        smap,
+        clip,
+        depth_row,
+        params,
+        taps,
+        out,
+        grain=1024,
+    )

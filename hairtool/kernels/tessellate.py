@@ -7,6 +7,12 @@ this: :func:`_lane_batch` for LANES consecutive curves of one layout at once (ev
 curves), :func:`_fast_curve` for one smooth curve (loops across its spans), and the general path,
 sample by sample, for whatever the other two hand over.
 
+What a call compiles follows from what it passes (numba drops switched-off code before typing):
+without frames (out_normals None) neither the frames nor :func:`_fast_curve` (within about 15 % of
+the general path there) are compiled; without scratch (None: float64 work, and the tests' general
+path) only the general path is. The commands tessellate without frames, so their first run compiles
+a fraction of the full kernel.
+
 Every basis is evaluated the same way: span s of a curve reads four consecutive entries
 ``Q[s*vstep : s*vstep + 4]`` of its (virtually) expanded control points and takes weighted sums
 with precomputed tables (``weights[basis, j]`` for the point at t = j/k, ``dweights[basis, j]``
@@ -19,7 +25,7 @@ first control point, so a groom far from the origin keeps its precision in float
 from __future__ import annotations
 
 import numpy as np
-from numba import get_thread_id, njit, prange
+from numba import njit
 
 from hairtool.kernels.frames import (
     COS_MAX_TURN,
@@ -40,10 +46,7 @@ from hairtool.kernels.frames import (
     transport_curve,
 )
 from hairtool.kernels.scratch import thread_rows
-
-# numba's cache keys each kernel on its own file only, not on the helpers it inlines from frames.py:
-# change this stamp whenever those helpers change, or a stale cached kernel keeps the old frames.
-# Stamp: double reflection's twist guard without cancellation.
+from hairtool.kernels.threads import parallel_range
 
 #: Basis codes as in :class:`hairtool.curves.Basis` (kernels cannot import the enum).
 LINEAR = 0
@@ -92,10 +95,11 @@ def num_samples(n, basis, pin_ends, linear_as_bspline, k):
     return spans * k + 1
 
 
-@njit(cache=True, parallel=True, _nrt=False)
+@njit(cache=True, _nrt=False)
 def sample_counts_kernel(counts, basis, pin_ends, linear_as_bspline, k, out_counts):
-    """Samples per curve (C,) for the layout rules of :func:`curve_layout`."""
-    for c in prange(len(counts)):
+    """Samples per curve (C,) for the layout rules of :func:`curve_layout` (serial: a few
+    nanoseconds per curve)."""
+    for c in range(len(counts)):
         out_counts[c] = num_samples(counts[c], basis[c], pin_ends, linear_as_bspline, k)
 
 
@@ -345,22 +349,25 @@ def _step_matrices(sc, shift, count, pos_tol2, one, half, cos_max_turn):
 
 
 @njit(cache=True, _nrt=False, fastmath=FASTMATH, error_model="numpy", inline="always")
-def _emit(op, ot, on, ob, i, sc, col, ox, oy, oz, tx, ty, tz, nx, ny, nz, want_frames):
-    """Write sample i (point from scratch column col moved back to world space, tangent T, and
-    with frames normal N and binormal T x N)."""
+def _emit(op, ot, i, sc, col, ox, oy, oz, tx, ty, tz):
+    """Write sample i: the point from scratch column col moved back to world space, tangent T."""
     op[i, 0] = sc[U_P + col] + ox
     op[i, 1] = sc[U_P_1 + col] + oy
     op[i, 2] = sc[U_P_2 + col] + oz
     ot[i, 0] = tx
     ot[i, 1] = ty
     ot[i, 2] = tz
-    if want_frames:
-        on[i, 0] = nx
-        on[i, 1] = ny
-        on[i, 2] = nz
-        ob[i, 0] = ty * nz - tz * ny
-        ob[i, 1] = tz * nx - tx * nz
-        ob[i, 2] = tx * ny - ty * nx
+
+
+@njit(cache=True, _nrt=False, fastmath=FASTMATH, error_model="numpy", inline="always")
+def _emit_frame(on, ob, i, tx, ty, tz, nx, ny, nz):
+    """Write sample i's normal N and binormal T x N."""
+    on[i, 0] = nx
+    on[i, 1] = ny
+    on[i, 2] = nz
+    ob[i, 0] = ty * nz - tz * ny
+    ob[i, 1] = tz * nx - tx * nz
+    ob[i, 2] = tx * ny - ty * nx
 
 
 @njit(cache=True, _nrt=False, fastmath=FASTMATH, error_model="numpy", forceinline=True)
@@ -457,22 +464,26 @@ def _fast_curve(
         for s in range(ns):
             blk[r * ROW + s] = nxt[r * ROW + s]
     cos_max_turn = consts[COS_MAX_TURN]
-    if want_frames:
-        _step_matrices(sc, ns, k * ns, pos_tol2, one, half, cos_max_turn)
+    # (every frame block below sits under "out_normals is not None": numba drops them before typing
+    # where the wrapper passes None, i.e. without frames)
+    if out_normals is not None:
+        if want_frames:
+            _step_matrices(sc, ns, k * ns, pos_tol2, one, half, cos_max_turn)
     # serial pass in sample order (sample i = s k + j at column j ns + s), writing every output
     seed_tol = consts[SEED_TOL]
     unit_tol2 = consts[UNIT_TOL2]
     op = out_points[o0:o1]
     ot = out_tangents[o0:o1]
-    on = out_normals[o0:o1]
-    ob = out_binormals[o0:o1]
+    if out_normals is not None:
+        on = out_normals[o0:o1]
+        ob = out_binormals[o0:o1]
     tx = sc[_T * ROW]
     ty = sc[(_T + 1) * ROW]
     tz = sc[(_T + 2) * ROW]
     nx = zero
     ny = zero
     nz = zero
-    if want_frames:
+    if out_normals is not None and want_frames:
         nx, ny, nz = seed_normal(
             tx,
             ty,
@@ -490,7 +501,10 @@ def _fast_curve(
     # wraparound to each access
     u_ns = np.uint64(ns)
     u_k = np.uint64(k)
-    _emit(op, ot, on, ob, np.uint64(0), sc, np.uint64(0), ox, oy, oz, tx, ty, tz, nx, ny, nz, want_frames)
+    _emit(op, ot, np.uint64(0), sc, np.uint64(0), ox, oy, oz, tx, ty, tz)
+    if out_normals is not None:
+        if want_frames:
+            _emit_frame(on, ob, np.uint64(0), tx, ty, tz, nx, ny, nz)
     for s in range(spans):
         us = np.uint64(s)
         for j in range(1, k + 1):
@@ -499,7 +513,7 @@ def _fast_curve(
             ux = sc[U_T + col]
             uy = sc[U_T_1 + col]
             uz = sc[U_T_2 + col]
-            if want_frames:
+            if out_normals is not None and want_frames:
                 if sc[U_F + col] == 0:
                     # N + D N, accumulated onto N (three multiply-adds deep)
                     mx = sc[U_M + col] * nx + (sc[U_M_1 + col] * ny + (sc[U_M_2 + col] * nz + nx))
@@ -534,7 +548,10 @@ def _fast_curve(
                 i = s * k + j
                 if i % RENORM_EVERY == 0 or i == num - 1:
                     nx, ny, nz = _unit_normal(ux, uy, uz, nx, ny, nz, one, seed_tol)
-            _emit(op, ot, on, ob, us * u_k + uj, sc, col, ox, oy, oz, ux, uy, uz, nx, ny, nz, want_frames)
+            _emit(op, ot, us * u_k + uj, sc, col, ox, oy, oz, ux, uy, uz)
+            if out_normals is not None:
+                if want_frames:
+                    _emit_frame(on, ob, us * u_k + uj, ux, uy, uz, nx, ny, nz)
             tx = ux
             ty = uy
             tz = uz
@@ -691,7 +708,7 @@ def _lane_batch(
             if sc[e + _LT * LANES] == 0 and sc[e + (_LT + 1) * LANES] == 0 and sc[e + (_LT + 2) * LANES] == 0:
                 if not _lane_chord(sc, lane, end, num, tol[lane]):
                     return LANE_HANDED_OVER
-    if want_frames:
+    if out_normals is not None and want_frames:  # (dropped before typing without frames: None)
         seed_tol = consts[SEED_TOL]
         unit_tol2 = consts[UNIT_TOL2]
         cos_max_turn = consts[COS_MAX_TURN]
@@ -790,8 +807,9 @@ def _lane_batch(
         o0 = out_offsets[c]
         op = out_points[o0 : o0 + num]
         ot = out_tangents[o0 : o0 + num]
-        on = out_normals[o0 : o0 + num]
-        ob = out_binormals[o0 : o0 + num]
+        if out_normals is not None:
+            on = out_normals[o0 : o0 + num]
+            ob = out_binormals[o0 : o0 + num]
         for i in range(num):
             r = sc[i * _NR * LANES + lane :]
             op[i, 0] = r[_LP * LANES] + ox
@@ -803,7 +821,7 @@ def _lane_batch(
             ot[i, 0] = tx
             ot[i, 1] = ty
             ot[i, 2] = tz
-            if want_frames:
+            if out_normals is not None and want_frames:
                 nx = r[_LN * LANES]
                 ny = r[(_LN + 1) * LANES]
                 nz = r[(_LN + 2) * LANES]
@@ -845,16 +863,15 @@ def _tessellate_curve(
     reference,
     root_normals,
     consts,
-    want_frames,
-    fast,
     scratch,
+    worker,
     out_points,
     out_tangents,
     out_normals,
     out_binormals,
 ):
-    """Tessellate curve c (arguments as :func:`tessellate_kernel`): by :func:`_fast_curve` where it
-    applies, else sample by sample."""
+    """Tessellate curve c (arguments as :func:`tessellate_kernel`, ``worker`` the scratch row): by
+    :func:`_fast_curve` where it applies (and ``scratch`` is not None), else sample by sample."""
     one = consts[ONE]
     p0 = offsets[c]
     n = offsets[c + 1] - p0
@@ -870,7 +887,8 @@ def _tessellate_curve(
     fz = fallback[c, 2]
     eb, lead, spans, vstep = curve_layout(n, basis[c], pin_ends, linear_as_bspline)
     pos_tol, pos_tol2, deriv_tol2 = curve_tolerances(points, p0, n, consts)
-    if fast and spans > 0:
+    # (without frames the general path is within about 15 % of the vectorized one: it is not compiled)
+    if scratch is not None and out_normals is not None and spans > 0:
         if _fast_curve(
             c,
             points,
@@ -890,8 +908,8 @@ def _tessellate_curve(
             consts,
             pos_tol2,
             deriv_tol2,
-            want_frames,
-            scratch[get_thread_id()],
+            True,
+            scratch[worker],
             out_points,
             out_tangents,
             out_normals,
@@ -984,7 +1002,7 @@ def _tessellate_curve(
     if tip_vanishes:
         fix_tangents(out_points, out_tangents, o0, o1, o1 - 1, o1, fx, fy, fz, pos_tol2)
     # pass C: rotation-minimizing frames, moving the points back to world space on the way
-    if want_frames:
+    if out_normals is not None:
         transport_curve(
             out_points,
             out_tangents,
@@ -1013,8 +1031,11 @@ def _tessellate_curve(
     _exact_tip(points, p0, last, o1 - 1, eb, lead, spans, out_points)
 
 
-@njit(cache=True, parallel=True, _nrt=False, fastmath=FASTMATH, error_model="numpy")
-def tessellate_kernel(
+@njit(cache=True, nogil=True, _nrt=False, fastmath=FASTMATH, error_model="numpy")
+def _tessellate_kernel_part(
+    start,
+    stop,
+    worker,
     points,
     offsets,
     basis,
@@ -1029,30 +1050,21 @@ def tessellate_kernel(
     reference,
     root_normals,
     consts,
-    want_frames,
-    fast,
     scratch,
     out_points,
     out_tangents,
     out_normals,
     out_binormals,
 ):
-    """Tessellate C curves into S_total samples with tangents (and frames if ``want_frames``).
+    """Serial part of :func:`tessellate_kernel`: its items (blk) ``start:stop``; ``worker``
+    indexes per-thread scratch (:func:`hairtool.kernels.threads.parallel_range`)."""
 
-    points (P,3) float32/float64; offsets (C+1,) int64; basis (C,) int8; out_offsets (C+1,) int64
-    from :func:`sample_counts_kernel`; block_starts (B+1,) curve index of each parallel block;
-    weights (4, k+1, 4) and dweights (4, k+1, 3) in the compute dtype; fallback, reference and
-    root_normals (C,3) (zero rows of reference/root_normals: absent); consts (NUM_CONSTS,);
-    ``fast``: use :func:`_fast_curve` where it applies (False: every curve sample by sample, as the
-    tests compare); scratch from :func:`make_scratch` (a row per thread), compute dtype;
-    out_* (S_total,3) in the compute dtype (normals/binormals may be (0,3) without frames).
-    """
-    for blk in prange(len(block_starts) - 1):
+    for blk in range(start, stop):
         c = block_starts[blk]
         stop = block_starts[blk + 1]
         alone = c  # curves before this one go one at a time
         while c < stop:
-            if fast and c >= alone and c + LANES <= stop:
+            if scratch is not None and c >= alone and c + LANES <= stop:
                 done = _lane_batch(
                     c,
                     points,
@@ -1067,8 +1079,8 @@ def tessellate_kernel(
                     reference,
                     root_normals,
                     consts,
-                    want_frames,
-                    scratch[get_thread_id()],
+                    True,
+                    scratch[worker],
                     out_points,
                     out_tangents,
                     out_normals,
@@ -1094,12 +1106,71 @@ def tessellate_kernel(
                 reference,
                 root_normals,
                 consts,
-                want_frames,
-                fast,
                 scratch,
+                worker,
                 out_points,
                 out_tangents,
                 out_normals,
                 out_binormals,
             )
             c += 1
+
+
+def tessellate_kernel(
+    points,
+    offsets,
+    basis,
+    out_offsets,
+    block_starts,
+    weights,
+    dweights,
+    k,
+    pin_ends,
+    linear_as_bspline,
+    fallback,
+    reference,
+    root_normals,
+    consts,
+    scratch,
+    out_points,
+    out_tangents,
+    out_normals,
+    out_binormals,
+):
+    """Tessellate C curves into S_total samples with tangents, and frames unless out_normals is None.
+
+    points (P,3) float32/float64; offsets (C+1,) int64; basis (C,) int8; out_offsets (C+1,) int64
+    from :func:`sample_counts_kernel`; block_starts (B+1,) curve index of each parallel block;
+    weights (4, k+1, 4) and dweights (4, k+1, 3) in the compute dtype; fallback, reference and
+    root_normals (C,3) (zero rows of reference/root_normals: absent); consts (NUM_CONSTS,);
+    scratch from :func:`make_scratch` (a row per thread, compute dtype) for the vectorized paths
+    (:func:`_lane_batch`, :func:`_fast_curve`), or None: every curve sample by sample (the general
+    path); out_* (S_total,3) in the compute dtype, out_normals and out_binormals None without frames.
+
+    Each None is its own compiled variant, and numba drops the code it switches off before typing
+    (the ``is not None`` tests): a caller without frames, or without the fast paths, compiles
+    neither (a fraction of the full kernel's compile time).
+    """
+    parallel_range(
+        _tessellate_kernel_part,
+        len(block_starts) - 1,
+        points,
+        offsets,
+        basis,
+        out_offsets,
+        block_starts,
+        weights,
+        dweights,
+        k,
+        pin_ends,
+        linear_as_bspline,
+        fallback,
+        reference,
+        root_normals,
+        consts,
+        scratch,
+        out_points,
+        out_tangents,
+        out_normals,
+        out_binormals,
+    )

@@ -28,7 +28,9 @@ include every triangle's.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
+
+from hairtool.kernels.threads import parallel_range
 
 
 @njit(cache=True, error_model="numpy")
@@ -316,8 +318,11 @@ def _nearest_guide(px, py, pz, pos, origin, cell, dims, cell_start, cell_items):
         r += 1
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
-def multistrand_kernel(
+@njit(cache=True, nogil=True, error_model="numpy")
+def _multistrand_kernel_part(
+    start,
+    stop,
+    worker,
     points,
     normals,
     pos,
@@ -340,26 +345,10 @@ def multistrand_kernel(
     out_idx,
     out_w,
 ):
-    """Three guides and barycentric weights per child.
+    """Serial part of :func:`multistrand_kernel`: its items (q) ``start:stop``; ``worker``
+    indexes per-thread scratch (:func:`hairtool.kernels.threads.parallel_range`)."""
 
-    points (N, 3) float64 child roots; normals (N, 3) float64 unit scalp normals. pos (G, 3) float64
-    guide roots, binned in a grid of cubes of side ``cell`` from ``origin`` (3,), ``dims`` (3,) int64
-    cells, cell_start (C + 1,) int64 / cell_items the roots in each cell (x-major). The guide mesh:
-    tris (T, 3) int64, tri_balls (T, 4) float64 circumcentres and squared circumradii (slightly
-    enlarged), edges (E, 2) int64. cand_tri_offsets (G + 1,) / cand_tri_ids and cand_edge_offsets
-    (G + 1,) / cand_edge_ids: the triangles (by increasing circumradius, then id) and edges (by id)
-    a child tries, by its nearest guide. snap2 (G,) float64: a child within sqrt(snap2[g]) of its
-    nearest guide g takes it alone. guides (G,) int64: the index each root is written as. near_rel:
-    the point a triangle (edge) gives the child lies, along the child's normal, no farther from it
-    than its nearest guide plus near_rel times the circumradius (edge length), else the triangle
-    (edge) is on another layer of the scalp (the far side of the head) and skipped. bary_eps:
-    containment slack (relative to the projected area); weights below it become 0.
-
-    Writes out_idx (N, 3) int32 and out_w (N, 3) float32: weights computed in float64, >= 0, the
-    largest written as 1 minus the other two in float32 so that they sum to 1 there too; unused
-    slots repeat a guide with weight 0.
-    """
-    for q in prange(points.shape[0]):
+    for q in range(start, stop):
         px = points[q, 0]
         py = points[q, 1]
         pz = points[q, 2]
@@ -520,3 +509,73 @@ def multistrand_kernel(
         out_w[q, 0] = f0
         out_w[q, 1] = f1
         out_w[q, 2] = f2
+
+
+def multistrand_kernel(
+    points,
+    normals,
+    pos,
+    origin,
+    cell,
+    dims,
+    cell_start,
+    cell_items,
+    tris,
+    tri_balls,
+    cand_tri_offsets,
+    cand_tri_ids,
+    edges,
+    cand_edge_offsets,
+    cand_edge_ids,
+    snap2,
+    guides,
+    near_rel,
+    bary_eps,
+    out_idx,
+    out_w,
+):
+    """Three guides and barycentric weights per child.
+
+    points (N, 3) float64 child roots; normals (N, 3) float64 unit scalp normals. pos (G, 3) float64
+    guide roots, binned in a grid of cubes of side ``cell`` from ``origin`` (3,), ``dims`` (3,) int64
+    cells, cell_start (C + 1,) int64 / cell_items the roots in each cell (x-major). The guide mesh:
+    tris (T, 3) int64, tri_balls (T, 4) float64 circumcentres and squared circumradii (slightly
+    enlarged), edges (E, 2) int64. cand_tri_offsets (G + 1,) / cand_tri_ids and cand_edge_offsets
+    (G + 1,) / cand_edge_ids: the triangles (by increasing circumradius, then id) and edges (by id)
+    a child tries, by its nearest guide. snap2 (G,) float64: a child within sqrt(snap2[g]) of its
+    nearest guide g takes it alone. guides (G,) int64: the index each root is written as. near_rel:
+    the point a triangle (edge) gives the child lies, along the child's normal, no farther from it
+    than its nearest guide plus near_rel times the circumradius (edge length), else the triangle
+    (edge) is on another layer of the scalp (the far side of the head) and skipped. bary_eps:
+    containment slack (relative to the projected area); weights below it become 0.
+
+    Writes out_idx (N, 3) int32 and out_w (N, 3) float32: weights computed in float64, >= 0, the
+    largest written as 1 minus the other two in float32 so that they sum to 1 there too; unused
+    slots repeat a guide with weight 0.
+    """
+    parallel_range(
+        _multistrand_kernel_part,
+        points.shape[0],
+        points,
+        normals,
+        pos,
+        origin,
+        cell,
+        dims,
+        cell_start,
+        cell_items,
+        tris,
+        tri_balls,
+        cand_tri_offsets,
+        cand_tri_ids,
+        edges,
+        cand_edge_offsets,
+        cand_edge_ids,
+        snap2,
+        guides,
+        near_rel,
+        bary_eps,
+        out_idx,
+        out_w,
+        grain=64,
+    )

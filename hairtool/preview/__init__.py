@@ -1,9 +1,10 @@
 """The preview renderer: USD scene -> numba rasterizer (Kajiya-Kay, shadow maps, antialiasing) -> image.
 
-The command is :func:`hairtool.preview.render.preview` (and the pure stage
-:func:`hairtool.preview.render.render`); the scene types are in :mod:`hairtool.preview.scene`, the
-pass planning in :mod:`hairtool.preview.plan`, the USD reading in :mod:`hairtool.usd.scene_io` and
-the kernels in ``hairtool/kernels/`` (``raster_hair``, ``shade``, ``shadow``). See docs/preview.md.
+The command is :func:`hairtool.api.preview` (over :func:`hairtool.preview.render.preview_image`; and
+the pure stage :func:`hairtool.preview.render.render`); the scene types are in
+:mod:`hairtool.preview.scene`, the pass planning in :mod:`hairtool.preview.plan`, the USD reading in
+:mod:`hairtool.usd.scene_io` and the kernels in ``hairtool/kernels/`` (``raster_hair``, ``shade``,
+``shadow``). See docs/preview.md.
 """
 
 from hairtool.preview.plan import Plan, plan_render

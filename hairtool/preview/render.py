@@ -1,6 +1,8 @@
 """Preview render orchestration: scene -> plan -> passes -> framebuffer -> image.
 
-:func:`preview` is the whole command (USD in, image out, JSON-able report back); :func:`render` is
+:func:`preview_image` is the whole command (USD in, image array and JSON-able report back, a file
+written where asked; :func:`hairtool.api.preview` calls it, and :func:`preview` returns its report
+only); :func:`render` is
 the pure stage (a :class:`~hairtool.preview.scene.PreviewScene` in, a :class:`Framebuffer` out);
 :func:`hair_prims` tessellates curves into the flat arrays the kernels read. The kernels live in
 :mod:`hairtool.kernels.raster_hair`, :mod:`hairtool.kernels.shade` and
@@ -13,9 +15,10 @@ import contextlib
 import math
 import os
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numba import get_num_threads, parallel_chunksize
@@ -35,6 +38,7 @@ from hairtool.preview.scene import (
     Mesh,
     PreviewScene,
     PreviewSettings,
+    SettingsLayer,
     empty_hair,
     look_at,
     segments_of,
@@ -84,8 +88,9 @@ def hair_prims(
     chord tangents; every other basis is evaluated with ``settings.samples_per_span`` segments per
     span, tangents from the derivative. Widths, ``displayColor`` and ``displayOpacity`` of vertex
     interpolation are evaluated with the curve's own basis; constant and uniform ones stay per
-    strand. Missing widths are ``settings.default_width`` (0: 0.08 mm in stage units), missing colour
-    and opacity ``settings.hair_color`` / ``settings.hair_opacity``. ``hairtool:childId`` (where
+    strand. Missing widths are ``settings.default_width`` (0: 0.08 mm in stage units; USD's schema has no
+    fallback for widths), missing colour and opacity ``settings.hair_color`` / ``settings.hair_opacity``
+    (1 by default: an unauthored ``displayOpacity`` renders opaque, as in USD). ``hairtool:childId`` (where
     authored) is each strand's stable id, else its index. With ``spatial_order`` the strands are
     reordered by :func:`spatially_ordered` (faster rendering; same picture up to depth ties).
     """
@@ -999,49 +1004,138 @@ def preview(
     camera: str | None = None,
     hair: str | None = None,
     resolution: tuple[int, int] | None = None,
-    settings: PreviewSettings | None = None,
+    settings: PreviewSettings | Mapping[str, Any] | None = None,
     frame: float | None = None,
+    layers: Sequence[SettingsLayer] = (),
+    device: str = "auto",
 ) -> dict:
-    """Render a USD scene to an image; returns the JSON-able report.
+    """Render a USD scene to an image file; returns the JSON-able report (:func:`preview_image`)."""
+    return preview_image(
+        scene_path,
+        output_path,
+        camera=camera,
+        hair=hair,
+        resolution=resolution,
+        settings=settings,
+        frame=frame,
+        layers=layers,
+        keep_image=False,
+        device=device,
+    )[1]
+
+
+def turntable_paths(output_path: str | os.PathLike, frames: int) -> list[Path]:
+    """The files of a ``frames``-image turntable: ``IMAGE_0000.png``, ``IMAGE_0001.png``, ... beside
+    ``IMAGE.png`` (the number before the suffix, 4 digits or more)."""
+    out = Path(output_path)
+    return [out.with_name(f"{out.stem}_{k:04d}{out.suffix}") for k in range(frames)]
+
+
+#: Memory a render takes per sample (colour, depth keys, coverage, the k-buffer's share), measured:
+#: 11.7 GB for 8192 x 8192 at 2 x 2 samples is 44 bytes a sample.
+BYTES_PER_SAMPLE = 48
+
+
+def _check_memory(resolution, samples: int, source: str | None) -> None:
+    """Exit 2 before rendering where the image would not fit in the memory this machine has free
+    (Linux ``MemAvailable``): the kernel would kill the process instead of raising MemoryError."""
+    from hairtool.errors import UsageError
+
+    w, h = (int(v) for v in resolution)
+    need = w * h * samples * samples * BYTES_PER_SAMPLE
+    try:
+        with open("/proc/meminfo") as f:
+            free = next(int(line.split()[1]) * 1024 for line in f if line.startswith("MemAvailable:"))
+    except (OSError, StopIteration, ValueError):
+        return  # not Linux: MemoryError is caught around the render instead
+    if need > 0.9 * free:
+        raise UsageError(
+            f"resolution {w}x{h} (from {source or 'the default'}) at {samples}x{samples} samples needs "
+            f"about {need / 2**30:.1f} GiB, and {free / 2**30:.1f} GiB is free here: give a smaller "
+            "--resolution or --samples"
+        )
+
+
+def preview_image(
+    scene_path: str | os.PathLike,
+    output_path: str | os.PathLike | None = None,
+    *,
+    camera: str | None = None,
+    hair: str | None = None,
+    resolution: tuple[int, int] | None = None,
+    settings: PreviewSettings | Mapping[str, Any] | None = None,
+    frame: float | None = None,
+    layers: Sequence[SettingsLayer] = (),
+    keep_image: bool = True,
+    device: str = "auto",
+) -> tuple[np.ndarray | None, dict]:
+    """Render a USD scene; returns (image, report), writing a file only where ``output_path`` is given.
 
     Args:
         scene_path: a USD stage (a bake output, or any stage with curves and meshes).
-        output_path: ``.png`` (sRGB 8-bit RGB over ``settings.background``) or ``.exr`` (linear
-            float RGBA, RGB premultiplied, A the coverage, then the channels of ``settings.aovs``:
-            ``Z`` view depth (+inf where empty), ``shadow`` visibility; with
-            ``settings.depth_output`` also ``<stem>_depth.exr``, the view depth, +inf where empty).
-            AOVs with a PNG are a usage error.
+        output_path: None (no file), ``.png`` (sRGB 8-bit RGB over ``settings.background``) or
+            ``.exr`` (linear float RGBA, RGB premultiplied, A the coverage, then the channels of
+            ``settings.aovs``: ``Z`` view depth (+inf where empty), ``shadow`` visibility; with
+            ``settings.depth_output`` also ``<stem>_depth.exr``). AOVs with a PNG are a usage
+            error. A turntable writes ``<stem>_0000<suffix>``, ... (:func:`turntable_paths`).
         camera: a Camera prim path (default: the UsdRender.Settings camera, else the only camera,
-            else the automatic framing).
+            else the automatic framing from the groom's front).
         hair: a prim path (default: the final hair ``.../hair/lod*`` where present, else every
             bake's hair interpolated in memory, else every BasisCurves prim as it is).
-        resolution: (width, height); default: UsdRender.Settings, else ``settings.resolution``.
-        settings: everything else (default: :class:`PreviewSettings` defaults).
+        resolution: (width, height), over everything; default: UsdRender.Settings, else the settings.
+        settings: a complete :class:`PreviewSettings` (used as it is: the bake's recorded recipe is
+            not read), or a mapping of some settings by name (over the recipe's ``[preview]`` and
+            the defaults), or None (the recipe, then the defaults).
         frame: the USD time code to render (default: the default time, falling back to the
-            earliest time sample).
+            earliest time sample); outside the stage's time samples a usage error.
+        layers: more settings over ``settings`` (the CLI's flags and ``--set``, with the labels its
+            errors name).
+        keep_image: False returns None for the image (a turntable's frames are written and dropped).
+        device: "cpu", "cuda" (the GPU renderer, :mod:`hairtool.preview.gpu`; a UsageError where
+            numba-cuda or a GPU is missing) or "auto" (CUDA where usable, else the CPU);
+            ``report["device"]`` says which ran and why.
+
+    The image is (H, W, C) float32, or (N, H, W, C) for an N-image turntable: linear RGB premultiplied
+    by A, A the coverage, then the AOV channels asked for (``report["channels"]``), as the EXR holds
+    them, whatever the output format. Raises UsageError for a bad setting or frame, InputError for
+    a bad stage.
     """
     from hairtool.errors import UsageError
     from hairtool.image import write_image
     from hairtool.usd.scene_io import read_scene
 
-    settings = (settings or PreviewSettings()).validated()
-    out = Path(output_path)
-    if out.suffix.lower() not in (".png", ".exr"):
-        raise UsageError(f"{out}: the preview writes .png or .exr images, not '{out.suffix}'")
-    if settings.aovs and out.suffix.lower() != ".exr":
+    base = settings if isinstance(settings, PreviewSettings) else None
+    layers = list(layers)
+    if settings is not None and base is None:
+        layers.insert(0, SettingsLayer(dict(settings), source="settings"))
+    if resolution is not None:
+        layers.append(SettingsLayer({"resolution": resolution}, source="resolution"))
+    early = PreviewSettings.from_layers(*layers, base=base)  # bad flags fail before the stage is read
+    from hairtool.preview.gpu import choose_device, device_report, render_on
+
+    ran, why = choose_device(device)  # --device cuda without a usable GPU: exit 2 before any work
+    out = Path(output_path) if output_path is not None else None
+    if out is not None:  # suffix, folder, writable: before any work (hairtool/paths.py)
+        from hairtool.paths import check_writable
+
+        check_writable(out, "-o", (".png", ".exr"), "a .png or .exr image")
+    if out is not None and early.aovs and out.suffix.lower() != ".exr":
         raise UsageError(
-            f"{out}: AOVs ({', '.join(settings.aovs)}) are EXR channels; write an .exr image to get them"
+            f"{out}: AOVs ({', '.join(early.aovs)}) are EXR channels; write an .exr image to get them"
         )
     timer = _Timer()
     with timer("read_scene"):
         scene, curves, info = read_scene(
-            scene_path, camera=camera, hair=hair, resolution=resolution, settings=settings, time=frame
+            scene_path, camera=camera, hair=hair, settings=base, time=frame, layers=layers
         )
+    settings = info["settings"]
+    cameras = info.get("cameras")
     if info.get("baked"):
         with timer("interpolate"):
             curves = [*curves, *(interpolated_curves(b) for b in info["baked"])]
-            if not scene.camera.path:  # automatic framing: frame the interpolated hair, not its guides
-                scene = _framed(scene, curves)
+            if cameras:  # automatic framing: frame the interpolated hair, not its guides
+                cameras = _framed(scene, curves, info["facing"], settings)
+                scene = replace(scene, camera=cameras[0][1])
     with timer("tessellate"):
         scene = replace(
             scene,
@@ -1053,49 +1147,86 @@ def preview(
                 lod=info.get("lod", -1),
             ),
         )
-    scene = _with_defaults(scene)
-    with timer("plan"):
-        plan = plan_render(scene, settings)
-    start = time.perf_counter()
-    fb = render(scene, settings, plan)
-    render_seconds = time.perf_counter() - start
-    written = []
-    with timer("write"):
-        metadata = {"hairtool:camera": scene.camera.path or "automatic", "Software": "hairtool preview"}
-        if scene.time is not None:
-            metadata["hairtool:frame"] = repr(float(scene.time))
-        if out.suffix.lower() == ".png":
-            write_image(out, fb.over(settings.background), metadata=metadata, srgb=True)
-        else:
-            channels = [fb.rgba]
-            names = ["R", "G", "B", "A"]
-            for aov in plan.aovs:
-                channels.append(fb.aovs[aov][:, :, None])
-                names.append(AOV_CHANNELS[aov])
-            pixels = np.concatenate(channels, axis=2) if len(channels) > 1 else fb.rgba
-            write_image(out, pixels, metadata=metadata, channel_names=names)
-            if settings.depth_output:
-                depth_path = out.with_name(f"{out.stem}_depth.exr")
-                write_image(depth_path, fb.depth, metadata=metadata)
-                written.append(str(depth_path))
-        written.insert(0, str(out))
+    shots = cameras if cameras and settings.turntable else [(None, scene.camera)]
+    paths = turntable_paths(out, len(shots)) if out is not None and settings.turntable else [out] * len(shots)
+    channels = ["R", "G", "B", "A"]
+    images, written, frames, notes = [], [], [], list(scene.notes)
+    render_seconds, first = 0.0, None
+    metadata = {"Software": "hairtool preview"}
+    if scene.time is not None:
+        metadata["hairtool:frame"] = repr(float(scene.time))
+    _check_memory(scene.resolution, settings.samples, info.get("settings_from", {}).get("resolution"))
+    for (azimuth, cam), path in zip(shots, paths):
+        shot = _with_defaults(replace(scene, camera=cam))
+        try:
+            with timer("plan"):
+                plan = plan_render(shot, settings)
+            start = time.perf_counter()
+            fb, ran, fallback = render_on(ran, shot, settings, plan)
+            if fallback:
+                notes.append(fallback)
+                why = fallback
+            render_seconds += time.perf_counter() - start
+            channels = ["R", "G", "B", "A"] + [AOV_CHANNELS[a] for a in plan.aovs]
+            pixels = np.concatenate([fb.rgba, *(fb.aovs[a][:, :, None] for a in plan.aovs)], axis=2)
+        except MemoryError:
+            w, h = shot.resolution
+            where = info.get("settings_from", {}).get("resolution", "the default")
+            raise UsageError(
+                f"resolution {w}x{h} (from {where}) at {settings.samples}x{settings.samples} samples: not enough "
+                "memory to render it; give a smaller --resolution or --samples"
+            ) from None
+        if first is None:
+            first = (shot, fb, plan)
+            note = coverage_note(shot, fb, info, curves, settings)
+            if note:
+                notes.append(note)
+        if keep_image:
+            images.append(pixels)
+        if path is not None:
+            with timer("write"):
+                meta = {**metadata, "hairtool:camera": shot.camera.path or "automatic"}
+                if path.suffix.lower() == ".png":
+                    write_image(path, fb.over(settings.background), metadata=meta, srgb=True)
+                else:
+                    write_image(path, pixels, metadata=meta, channel_names=channels)
+                    if settings.depth_output:
+                        depth_path = path.with_name(f"{path.stem}_depth.exr")
+                        write_image(depth_path, fb.depth, metadata=meta)
+                written.append(str(path))
+                if path.suffix.lower() == ".exr" and settings.depth_output:
+                    written.append(str(depth_path))
+        if azimuth is not None:
+            frames.append(
+                {
+                    "output": str(path) if path is not None else None,
+                    "azimuth": azimuth,
+                    "camera": cam.to_json(),
+                }
+            )
+    shot, fb, plan = first
     passes = [{"name": name, "seconds": round(seconds, 6)} for name, seconds in fb.timings]
     detail = {p.name: p.detail for p in plan.passes}
     for entry in passes:
         entry.update(detail.get(entry["name"], {}))
-    return {
+    report = {
         "ok": True,
         "command": "preview",
         "scene": os.fspath(scene_path),
         "output": written,
-        "resolution": list(scene.resolution),
-        "frame": scene.time,
+        "resolution": list(shot.resolution),
+        "frame": shot.time,
         "samples": plan.samples,
-        "channels": (["R", "G", "B", "A"] + [AOV_CHANNELS[a] for a in plan.aovs])
-        if out.suffix.lower() == ".exr"
-        else ["R", "G", "B"],
+        "channels": ["R", "G", "B"] if out is not None and out.suffix.lower() == ".png" else channels,
         "camera": fb.camera.to_json() if fb.camera else None,
-        "lights": [light.to_json() for light in scene.lights],
+        "view": settings.view or ("front" if cameras else None),
+        "facing": info["facing"].to_json() if info.get("facing") is not None else None,
+        "settings": {
+            "resolution": list(settings.resolution),
+            "samples": settings.samples,
+            "from": dict(info.get("settings_from", {})),
+        },
+        "lights": [light.to_json() for light in shot.lights],
         "hair": {
             "prims": list(info.get("hair_prims", ())),
             "interpolated": [b.path for b in info.get("baked", ())],
@@ -1103,25 +1234,35 @@ def preview(
             **info.get("lod_info", {}),
         },
         "counts": fb.counts,
+        "device": device_report(device, ran, why),
         "plan": plan.to_json(),
         "passes": passes,
         "timings": {
             **{name: round(seconds, 6) for name, seconds in timer.records},
             "render": round(render_seconds, 6),
         },
-        "notes": list(scene.notes),
+        "notes": list(dict.fromkeys([*notes, *shot.notes])),
     }
+    if settings.turntable:
+        report["turntable"] = frames
+    image = None
+    if keep_image:
+        image = np.stack(images) if settings.turntable else images[0]
+    return image, report
 
 
-def _framed(scene: PreviewScene, curves: Sequence[Curves]) -> PreviewScene:
-    """The scene with its automatic camera framing ``curves`` and the meshes.
+def _framed(
+    scene: PreviewScene, curves: Sequence[Curves], facing, settings: PreviewSettings
+) -> list[tuple[float, Camera]]:
+    """The automatic cameras (:func:`~hairtool.preview.scene.view_cameras`) framing ``curves`` and the
+    meshes, from the settings' view (and turntable).
 
     Each part's box is its control points' bounds padded by half its widest diameter, in float32,
     which is the ``extent`` ``hairtool bake`` writes: an interpolated bake is framed exactly as the
     same bake with its final hair.
     """
     from hairtool.kernels.reduce import finite_bounds
-    from hairtool.preview.scene import auto_camera
+    from hairtool.preview.scene import view_cameras
 
     lo, hi = scene.mesh.bounds()
     for part in curves:
@@ -1132,7 +1273,9 @@ def _framed(scene: PreviewScene, curves: Sequence[Curves]) -> PreviewScene:
         lo = np.minimum(lo, (c_lo - pad).astype(np.float32).astype(np.float64))
         hi = np.maximum(hi, (c_hi + pad).astype(np.float32).astype(np.float64))
     width, height = scene.resolution
-    return replace(scene, camera=auto_camera(lo, hi, scene.up_axis, width, height))
+    return view_cameras(
+        lo, hi, scene.up_axis, width, height, facing.direction, settings.view, settings.turntable
+    )
 
 
 def _with_defaults(scene: PreviewScene) -> PreviewScene:
@@ -1143,4 +1286,94 @@ def _with_defaults(scene: PreviewScene) -> PreviewScene:
         return scene
     return replace(
         scene, lights=(default_key_light(scene.camera),), notes=(*scene.notes, "no lights: default key light")
+    )
+
+
+# ----------------------------------------------------------------------------------------------------
+# thin hair
+
+
+#: Hair whose seen ribbons add up to less than this fraction of its screen box gets a note.
+THIN_HAIR_FRACTION = 0.01
+#: At most this many segments are measured (evenly strided) to estimate the covered area.
+COVERAGE_SEGMENTS = 1 << 20
+
+
+#: A segment counts as seen where its middle is within this fraction of the clipping range of the
+#: nearest depth drawn at its pixel.
+COVERAGE_DEPTH_TOLERANCE = 0.002
+
+
+def hair_coverage(hair: HairPrims, camera: Camera, depth: np.ndarray) -> tuple[float, float]:
+    """(seen ribbon area, box area) in pixels of ``hair`` in an image rendered by ``camera`` whose
+    nearest depth per pixel is ``depth`` (H, W) (:attr:`Framebuffer.depth`).
+
+    The seen area is the sum of screen length x width (the area the rasterizer covers) over the
+    segments whose middle is the nearest thing drawn at its pixel (within
+    ``COVERAGE_DEPTH_TOLERANCE`` of the clipping range): hair behind a mesh or behind other hair
+    does not count. The box is the screen bounding box of the hair's vertices in front of the
+    camera, clipped to the image. Segments are strided to ``COVERAGE_SEGMENTS`` (the sum scaled).
+    """
+    if not hair.num_segments:
+        return 0.0, 0.0
+    height, width = depth.shape
+    view = make_view(camera, width, height)
+    screen = project_hair(hair, view).astype(np.float64)
+    near, far = view.camera.near, view.camera.far
+    ok = np.isfinite(screen).all(axis=1) & (screen[:, 2] >= near) & (screen[:, 2] <= far)
+    if not ok.any():
+        return 0.0, 0.0
+    xy = screen[ok, :2]
+    x0, y0 = np.clip(xy.min(axis=0), 0, (width, height))
+    x1, y1 = np.clip(xy.max(axis=0), 0, (width, height))
+    box = float(max(x1 - x0, 0.0) * max(y1 - y0, 0.0))
+    stride = max(1, -(-hair.num_segments // COVERAGE_SEGMENTS))
+    a = hair.segment_start[::stride]
+    a = a[ok[a] & ok[a + 1]]
+    mid = 0.5 * (screen[a, :3] + screen[a + 1, :3])
+    inside = (mid[:, 0] >= 0) & (mid[:, 0] < width) & (mid[:, 1] >= 0) & (mid[:, 1] < height)
+    a, mid = a[inside], mid[inside]
+    front = depth[mid[:, 1].astype(np.int64), mid[:, 0].astype(np.int64)]
+    seen = mid[:, 2] <= front + COVERAGE_DEPTH_TOLERANCE * (far - near)
+    a = a[seen]
+    length = np.linalg.norm(screen[a + 1, :2] - screen[a, :2], axis=1)
+    area = float(np.sum(length * 0.5 * (screen[a, 3] + screen[a + 1, 3]))) * stride
+    return area, box
+
+
+def coverage_note(
+    scene: PreviewScene, fb: Framebuffer, info: dict, curves: Sequence[Curves], settings: PreviewSettings
+) -> str | None:
+    """A ``note:`` where the hair seen covers under ``THIN_HAIR_FRACTION`` of the pixels it spans (its
+    screen box, :func:`hair_coverage`), suggesting what would widen it; None otherwise (or for a box
+    under 16 pixels)."""
+    area, box = hair_coverage(scene.hair, scene.camera, fb.depth)
+    if box < 16.0 or area >= THIN_HAIR_FRACTION * box:
+        return None
+    fraction = area / box
+    need = THIN_HAIR_FRACTION / max(fraction, 1e-9)
+    text = (
+        f"note: the hair covers about {100 * fraction:.2g} % of the {box:.0f} pixels it spans (under "
+        f"{100 * THIN_HAIR_FRACTION:g} %), so it may hardly show: "
+    )
+    recorded = info.get("recipe")
+    if recorded and (info.get("baked") or info.get("lod_info")):
+        recipe = recorded[0]
+        root = recipe.get("widths", {}).get("root")
+        count = recipe.get("children", {}).get("count")
+        widths = f"widths.root, now {root:g} mm; about {root * need:.2g} mm" if root else "widths.root"
+        children = f"children.count, now {count}; about {count * need:.0f}" if count else "children.count"
+        return text + (
+            f"bake it with wider strands (the recipe's {widths} would cover {100 * THIN_HAIR_FRACTION:g} %) "
+            f"or more of them ({children})"
+        )
+    if all(c.widths is not None for c in curves if c.num_curves):
+        return (
+            text
+            + "its curves author their widths: widen them, or bake the curves with the recipe's widths.root"
+        )
+    w = settings.default_width or DEFAULT_WIDTH_METERS / scene.meters_per_unit
+    return text + (
+        f"its curves author no widths (drawn {w:g} scene units wide, 0.08 mm): widen them with "
+        f"--set default_width={w * need:.2g}, or bake them (the recipe's widths.root and children.count)"
     )

@@ -18,8 +18,11 @@ H×W pixels, L lights.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
-from typing import Literal
+import math
+import numbers
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, fields, replace
+from typing import Any, Literal
 
 import numpy as np
 
@@ -154,14 +157,36 @@ AUTO_VERTICAL_APERTURE = 24.0
 AUTO_FILL = 0.9
 
 
-def auto_camera(lo: np.ndarray, hi: np.ndarray, up_axis: str, width: int, height: int) -> Camera:
+def up_vector(up_axis: str) -> np.ndarray:
+    """(3,) the stage's up axis: +Z for a Z-up stage, else +Y."""
+    return np.array([0.0, 0.0, 1.0]) if up_axis == "Z" else np.array([0.0, 1.0, 0.0])
+
+
+def default_facing(up_axis: str) -> np.ndarray:
+    """(3,) the facing direction where the groom shows none: +Z (Y-up stages), -Y (Z-up stages), the
+    direction characters face by convention (the camera then looks along -Z, or along +Y)."""
+    return np.array([0.0, -1.0, 0.0]) if up_axis == "Z" else np.array([0.0, 0.0, 1.0])
+
+
+def auto_camera(
+    lo: np.ndarray,
+    hi: np.ndarray,
+    up_axis: str,
+    width: int,
+    height: int,
+    back: np.ndarray | None = None,
+    up: np.ndarray | None = None,
+    distance: float | None = None,
+) -> Camera:
     """The documented automatic framing of a scene's bounding box ``lo``..``hi``.
 
     A perspective camera with a 50 mm lens (24 mm vertical film back, expanded to the image aspect)
-    looks at the box centre from the front: along -Z for a Y-up stage, along +Y (from -Y) for a
-    Z-up stage. It stands back just far enough that all eight box corners project inside
-    ``AUTO_FILL`` of the image (x and y separately); the clipping range hugs the box's bounding
-    sphere. An empty or non-finite box frames the unit cube at the origin.
+    looks at the box centre from the side ``back`` (a unit vector from the centre toward the eye;
+    default :func:`default_facing`: along -Z for a Y-up stage, along +Y for a Z-up stage), with
+    ``up`` (default the stage's up axis) toward the top of the image. It stands back just far
+    enough that all eight box corners project inside ``AUTO_FILL`` of the image (x and y
+    separately), or at ``distance`` where given (a turntable's common distance); the clipping range
+    hugs the box's bounding sphere. An empty or non-finite box frames the unit cube at the origin.
     """
     lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
     if not (np.isfinite(lo).all() and np.isfinite(hi).all()) or (hi < lo).any():
@@ -170,23 +195,10 @@ def auto_camera(lo: np.ndarray, hi: np.ndarray, up_axis: str, width: int, height
     radius = max(0.5 * float(np.linalg.norm(hi - lo)), 1e-6 * max(1.0, float(np.abs(centre).max())), 1e-9)
     va = AUTO_VERTICAL_APERTURE
     ha = va * width / height
-    tan_x = 0.5 * ha / AUTO_FOCAL_LENGTH * AUTO_FILL
-    tan_y = 0.5 * va / AUTO_FOCAL_LENGTH * AUTO_FILL
-    if up_axis == "Z":
-        up, back = np.array([0.0, 0.0, 1.0]), np.array([0.0, -1.0, 0.0])
-    else:
-        up, back = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
-    right = np.cross(up, back)
-    corners = (
-        np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]) - centre
-    )
-    # a corner at lateral offsets (x, y) and depth offset d toward the camera needs distance >= d + |x| / tan
-    toward = corners @ back
-    distance = max(
-        float(np.max(toward + np.abs(corners @ right) / tan_x)),
-        float(np.max(toward + np.abs(corners @ up) / tan_y)),
-        1e-3 * radius,
-    )
+    up = up_vector(up_axis) if up is None else np.asarray(up, dtype=np.float64)
+    back = default_facing(up_axis) if back is None else np.asarray(back, dtype=np.float64)
+    if distance is None:
+        distance = auto_distance(lo, hi, width, height, back, up)
     eye = centre + back * distance
     return Camera(
         world_from_camera=look_at(eye, centre, up),
@@ -198,6 +210,195 @@ def auto_camera(lo: np.ndarray, hi: np.ndarray, up_axis: str, width: int, height
         projection="perspective",
         path="",
     )
+
+
+def auto_distance(lo, hi, width: int, height: int, back: np.ndarray, up: np.ndarray) -> float:
+    """How far from the centre of the box ``lo``..``hi`` the automatic camera stands, looking from
+    ``back`` with ``up`` toward the top of the image (see :func:`auto_camera`)."""
+    lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+    if not (np.isfinite(lo).all() and np.isfinite(hi).all()) or (hi < lo).any():
+        lo, hi = np.full(3, -0.5), np.full(3, 0.5)
+    centre = 0.5 * (lo + hi)
+    radius = max(0.5 * float(np.linalg.norm(hi - lo)), 1e-6 * max(1.0, float(np.abs(centre).max())), 1e-9)
+    va = AUTO_VERTICAL_APERTURE
+    ha = va * width / height
+    tan_x = 0.5 * ha / AUTO_FOCAL_LENGTH * AUTO_FILL
+    tan_y = 0.5 * va / AUTO_FOCAL_LENGTH * AUTO_FILL
+    m = look_at(np.asarray(back, dtype=np.float64), np.zeros(3), up)  # the camera's axes
+    right, up = m[:3, 0], m[:3, 1]
+    back = m[:3, 2]
+    corners = (
+        np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]) - centre
+    )
+    # a corner at lateral offsets (x, y) and depth offset d toward the camera needs distance >= d + |x| / tan
+    toward = corners @ back
+    return max(
+        float(np.max(toward + np.abs(corners @ right) / tan_x)),
+        float(np.max(toward + np.abs(corners @ up) / tan_y)),
+        1e-3 * radius,
+    )
+
+
+# ----------------------------------------------------------------------------------------------------
+# facing direction, views and turntables
+
+#: A facing direction within this angle of one of the four horizontal axes is that axis (grooms are
+#: modelled along them; the estimate from hair, which is rarely symmetric, is a few degrees off).
+FACING_SNAP_DEGREES = 20.0
+#: Below this strength (the horizontal mean's length, :func:`facing_direction`) the hair shows no facing.
+FACING_MIN_STRENGTH = 0.1
+#: At most this many roots are sampled (evenly) to find the facing direction.
+FACING_ROOTS = 4096
+#: The three-quarter view: 45 degrees from the front toward the groom's left, this much above it.
+THREE_QUARTER_ELEVATION_DEGREES = 20.0
+
+
+@dataclass(frozen=True)
+class Facing:
+    """The direction a groom faces (unit, perpendicular to the up axis) and how it was found.
+
+    ``source``: what it was found from, "scalp normals + root directions" (or one of them), or
+    "default" (no clear direction: :func:`default_facing`); ``roots``: how many roots were sampled;
+    ``strength``: the length of the horizontal mean (0..2; under ``FACING_MIN_STRENGTH``: default).
+    """
+
+    direction: tuple[float, float, float]
+    source: str = "default"
+    roots: int = 0
+    strength: float = 0.0
+    snapped: bool = False
+
+    def to_json(self) -> dict:
+        return {
+            "direction": [round(float(v), 6) for v in self.direction],
+            "source": self.source,
+            "roots": self.roots,
+            "strength": round(float(self.strength), 4),
+            "snapped": self.snapped,
+        }
+
+
+def facing_direction(roots: np.ndarray, directions: np.ndarray | None, mesh: Mesh, up_axis: str) -> Facing:
+    """The side a groom faces, from its roots (R, 3), root directions (R, 3) (each strand's first
+    step from its root) and the meshes.
+
+    Hair grows on the top and the back of a head and leaves the face bare, and it grows and is
+    combed away from the face (fur lies from head to tail), so the groom faces *away* from its
+    roots' mean: the facing direction is minus the horizontal part (perpendicular to the up axis)
+    of the mean over the roots of the unit normal of the mesh triangle under the root (the one
+    whose centroid is nearest; none for a root far from every mesh) plus the unit root direction.
+    Either term alone fails on a real asset (the normals cancel under a bear's all-over fur; a
+    swept fringe turns the directions sideways); their sum finds every bundled asset's front. A
+    result within ``FACING_SNAP_DEGREES`` of a horizontal axis is that axis; a result weaker than
+    ``FACING_MIN_STRENGTH`` (hair all around, as on a sphere) gives :func:`default_facing`.
+    """
+    up = up_vector(up_axis)
+    fallback = Facing(tuple(float(v) for v in default_facing(up_axis)))
+    roots = np.asarray(roots, dtype=np.float64).reshape(-1, 3)
+    keep = np.isfinite(roots).all(axis=1)
+    if directions is not None:
+        directions = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
+        keep &= np.isfinite(directions).all(axis=1)
+        directions = directions[keep]
+    roots = roots[keep]
+    if not len(roots):
+        return fallback
+    total = np.zeros(3)
+    sources = []
+    if mesh.num_triangles:
+        from scipy.spatial import cKDTree
+
+        corners = mesh.corners.astype(np.float64)
+        ok = np.isfinite(corners).all(axis=(1, 2))
+        corners, normals = corners[ok], mesh.normals[ok].astype(np.float64).mean(axis=1)
+        if len(corners):
+            centroids = corners.mean(axis=1)
+            reach = np.linalg.norm(corners - centroids[:, None], axis=2).max(axis=1)
+            lo = np.minimum(roots.min(axis=0), centroids.min(axis=0))
+            hi = np.maximum(roots.max(axis=0), centroids.max(axis=0))
+            distance, face = cKDTree(centroids).query(roots)
+            near = distance <= 2.0 * reach[face] + 0.01 * float(np.linalg.norm(hi - lo))
+            n = normals[face[near]]
+            n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
+            if near.any():
+                total += n.sum(axis=0) / len(roots)
+                sources.append("scalp normals")
+    if directions is not None and len(directions):
+        length = np.linalg.norm(directions, axis=1, keepdims=True)
+        moved = length[:, 0] > 0
+        if moved.any():
+            total += (directions[moved] / length[moved]).sum(axis=0) / len(roots)
+            sources.append("root directions")
+    if not sources:
+        return fallback
+    toward = -(total - (total @ up) * up)
+    strength = float(np.linalg.norm(toward))
+    if strength < FACING_MIN_STRENGTH:
+        return replace(fallback, roots=len(roots), strength=strength)
+    toward /= strength
+    snapped = False
+    axes = [a for a in np.vstack([np.eye(3), -np.eye(3)]) if abs(a @ up) < 0.5]
+    best = max(axes, key=lambda a: float(a @ toward))
+    if float(best @ toward) >= math.cos(math.radians(FACING_SNAP_DEGREES)):
+        toward, snapped = best.copy(), True
+    return Facing(tuple(float(v) for v in toward), " + ".join(sources), len(roots), strength, snapped)
+
+
+def _rotated(v: np.ndarray, axis: np.ndarray, angle: float) -> np.ndarray:
+    """``v`` rotated by ``angle`` radians about the unit ``axis`` (right-handed; Rodrigues)."""
+    c, s = math.cos(angle), math.sin(angle)
+    return v * c + np.cross(axis, v) * s + axis * float(axis @ v) * (1.0 - c)
+
+
+def view_axes(view: str, facing, up_axis: str) -> tuple[np.ndarray, np.ndarray]:
+    """(back, image up) of the automatic camera for a ``--view`` name: ``back`` the unit direction
+    from the groom toward the eye, relative to the groom's ``facing`` direction f and the up axis u.
+
+    front: from f; back: from -f; left: from the groom's left, u x f; right: from -(u x f); top: from
+    u, the face toward the bottom of the image; three-quarter: 45 degrees from the front toward the
+    groom's left, ``THREE_QUARTER_ELEVATION_DEGREES`` above it. "" is the front.
+    """
+    u = up_vector(up_axis)
+    f = np.asarray(facing, dtype=np.float64)
+    f = f - (f @ u) * u
+    f = f / np.linalg.norm(f) if np.linalg.norm(f) > 1e-9 else default_facing(up_axis)
+    left = np.cross(u, f)
+    if view in ("", "front"):
+        return f, u
+    if view == "back":
+        return -f, u
+    if view == "left":
+        return left, u
+    if view == "right":
+        return -left, u
+    if view == "top":
+        return u, -f
+    if view == "three-quarter":
+        e = math.radians(THREE_QUARTER_ELEVATION_DEGREES)
+        side = (f + left) / math.sqrt(2.0)
+        return math.cos(e) * side + math.sin(e) * u, u
+    raise ValueError(f"unknown view {view!r}; known: {', '.join(VIEWS)}")
+
+
+def view_cameras(
+    lo, hi, up_axis: str, width: int, height: int, facing, view: str = "", turntable: int = 0
+) -> list[tuple[float, Camera]]:
+    """(azimuth degrees, camera) of each image: one for a view, ``turntable`` for an orbit.
+
+    The orbit turns the view's camera about the up axis through the box centre, counter-clockwise
+    seen from above (the front, then the groom's left, its back, its right), frame k at
+    ``360 k / turntable`` degrees, every frame at the same distance (the farthest any frame needs).
+    """
+    back, image_up = view_axes(view, facing, up_axis)
+    u = up_vector(up_axis)
+    angles = [360.0 * k / turntable for k in range(turntable)] if turntable > 0 else [0.0]
+    axes = [(_rotated(back, u, math.radians(a)), _rotated(image_up, u, math.radians(a))) for a in angles]
+    if turntable <= 0:
+        return [(0.0, auto_camera(lo, hi, up_axis, width, height, back, image_up))]
+    distance = max(auto_distance(lo, hi, width, height, b, v) for b, v in axes)
+    return [
+        (a, auto_camera(lo, hi, up_axis, width, height, b, v, distance)) for a, (b, v) in zip(angles, axes)
+    ]
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -430,29 +631,45 @@ def empty_mesh() -> Mesh:
 # ----------------------------------------------------------------------------------------------------
 # settings
 
+#: Image sizes, as the recipe's ``[preview].resolution`` caps them (schemas/recipe.schema.json).
+MAX_RESOLUTION = 16384
+#: ``--view`` names: the automatic camera's side, relative to the groom's facing direction and the up axis.
+VIEWS = ("front", "back", "left", "right", "top", "three-quarter")
+#: The most frames of a ``--turntable``.
+MAX_TURNTABLE = 3600
+
 
 @dataclass(frozen=True)
 class PreviewSettings:
     """Every setting of the preview render, with units and defaults.
 
-    Until the recipe's ``[preview]`` section carries them, only ``resolution`` and ``samples`` come
-    from the recipe / CLI; everything else is these defaults. Angles are degrees; colours linear RGB.
+    Where they come from (docs/preview.md, "Settings"): flags and ``--set`` over the recipe recorded in
+    the bake that is rendered (its ``[preview]`` section: ``resolution``, ``samples``) over these
+    defaults; ``--resolution`` over the stage's ``UsdRender.Settings`` over the recipe. Every value,
+    wherever it comes from, passes the same checks (:func:`check_setting`). Angles are degrees;
+    colours linear RGB.
     """
 
     # image
-    resolution: tuple[int, int] = (960, 540)  # pixels (width, height)
+    resolution: tuple[int, int] = (960, 540)  # pixels (width, height), 1..16384 each
     samples: int = 2  # n: n x n supersamples per pixel (box filter over the pixel); 1 = off
     background: tuple[float, float, float] = (0.18, 0.18, 0.2)  # PNG only; EXR keeps alpha
     exposure: float = 0.0  # stops, applied to every light
     depth_output: bool = False  # EXR: also write view depth (a separate <stem>_depth.exr)
     aovs: tuple[str, ...] = ()  # EXR channels next to RGBA: "depth" (Z), "shadow" (see docs/preview.md)
+    # automatic camera: "" = the stage's camera, else the front; a VIEWS name = the automatic camera
+    # from that side even where the stage has a camera
+    view: str = ""
+    turntable: int = 0  # N > 0: N images of an orbit around the up axis (IMAGE_0000.png, ...)
     # hair geometry
     samples_per_span: int = 3  # tessellation of cubic curves (segments per span); linear kept as is
     default_width: float = 0.0  # diameter where none is authored, scene units; 0: 0.08 mm in stage units
     lod: int = -1  # LOD level to force; -1: chosen from the camera distance
     # hair material
     hair_color: tuple[float, float, float] = (0.30, 0.19, 0.11)  # where displayColor is not authored
-    hair_opacity: float = 0.7  # where displayOpacity is not authored; < 1 is translucent hair (sorted)
+    # where displayOpacity is not authored: 1, as USD renders an unauthored displayOpacity (opaque hair,
+    # alpha to coverage); < 1 makes that hair translucent (k-buffer, absorption-weighted shadows)
+    hair_opacity: float = 1.0
     diffuse: float = 0.8  # Kajiya-Kay diffuse weight
     ambient: float = 0.12  # ambient term × base colour (unshadowed)
     primary_shift: float = 4.0  # degrees, toward the tip
@@ -481,40 +698,238 @@ class PreviewSettings:
     tile_size: int = 64  # pixels per screen tile side (and shadow-map texels)
 
     def validated(self) -> PreviewSettings:
-        """Self, after checking every value; raises UsageError (exit 2) naming the field and the rule."""
+        """Self with every value checked and normalized (:func:`check_setting`: floats, tuples);
+        raises UsageError (exit 2) naming the setting and the rule."""
         from hairtool.errors import UsageError
 
-        w, h = self.resolution
-        checks = [
-            (int(w) >= 1 and int(h) >= 1, "resolution", "must be at least 1 x 1"),
-            (1 <= self.samples <= 8, "samples", "must be 1..8"),
-            (1 <= self.shadow_taps <= 36, "shadow_taps", "must be 1..36"),
-            (16 <= self.shadow_resolution <= 16384, "shadow_resolution", "must be 16..16384"),
-            (1 <= self.kbuffer_size <= 16, "kbuffer_size", "must be 1..16"),
-            (1 <= self.samples_per_span <= 32, "samples_per_span", "must be 1..32"),
-            (4 <= self.tile_size <= 256, "tile_size", "must be 4..256"),
-            (0.0 <= self.hair_opacity <= 1.0, "hair_opacity", "must be in [0, 1]"),
-            (self.primary_exponent > 0, "primary_exponent", "must be > 0"),
-            (self.secondary_exponent > 0, "secondary_exponent", "must be > 0"),
-            (self.absorption >= 0, "absorption", "must be >= 0"),
-            (self.shadow_radius >= 0, "shadow_radius", "must be >= 0"),
-            (self.shadow_bias >= 0, "shadow_bias", "must be >= 0"),
-            (self.jitter_strand >= 0, "jitter_strand", "must be >= 0 (degrees)"),
-            (self.jitter_pixel >= 0, "jitter_pixel", "must be >= 0 (degrees)"),
-            (self.default_width >= 0, "default_width", "must be >= 0"),
-            (self.blending in ("auto", "kbuffer", "alpha_to_coverage"), "blending", "unknown mode"),
-            (self.shadow_eval in ("vertex", "pixel"), "shadow_eval", "must be 'vertex' or 'pixel'"),
-        ]
-        aovs = (self.aovs,) if isinstance(self.aovs, str) else tuple(self.aovs)
-        checks.append(
-            (all(a in AOV_CHANNELS for a in aovs), "aovs", f"must name only {', '.join(AOV_CHANNELS)}")
-        )
-        for ok, name, rule in checks:
-            if not ok:
-                raise UsageError(f"preview setting {name}: {getattr(self, name, '')!r} {rule}")
-        if aovs != self.aovs or len(set(aovs)) != len(aovs):
-            return replace(self, aovs=tuple(dict.fromkeys(aovs)))
-        return self
+        values = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            try:
+                values[f.name] = check_setting(f.name, value)
+            except ValueError as exc:
+                raise UsageError(f"preview setting {f.name}: {exc}") from None
+        changed = {k: v for k, v in values.items() if not _same(v, getattr(self, k))}
+        return replace(self, **changed) if changed else self
+
+    @classmethod
+    def from_layers(cls, *layers: SettingsLayer, base: PreviewSettings | None = None) -> PreviewSettings:
+        """``base`` (default: the defaults) with each layer's values over it, later layers winning.
+
+        Every value passes :func:`check_setting`; an unknown name or a bad value raises the layer's
+        error (UsageError, exit 2, for flags and arguments; InputError, exit 3, for a file's values)
+        naming the value's label (``--set 'samples=9'``) and the rule, with "did you mean" for names.
+        """
+        out = {}
+        for layer in layers:
+            for name, value in layer.values.items():
+                label = layer.label(name, value)
+                if name not in SETTING_NAMES:
+                    raise layer.error(f"{label}: {unknown_setting_message(name)}")
+                try:
+                    out[name] = check_setting(name, value)
+                except ValueError as exc:
+                    raise layer.error(f"{label}: {name} {exc}") from None
+        return replace(base or cls(), **out).validated()
+
+
+def _same(a, b) -> bool:
+    return type(a) is type(b) and a == b
+
+
+@dataclass(frozen=True)
+class SettingsLayer:
+    """Values of preview settings from one place (flags, ``--set``, a recipe, a Python call).
+
+    Attributes:
+        values: setting name -> value (TOML/JSON types, tuples or numpy scalars).
+        labels: setting name -> what an error names it by (``--resolution 100000x100000``); default
+            ``{source} {name}={value!r}``.
+        source: where the values come from, for the report and the default labels.
+        file: True for values read from a file (a bake's recipe): errors are InputError (exit 3).
+    """
+
+    values: Mapping[str, Any]
+    labels: Mapping[str, str] = field(default_factory=dict)
+    source: str = "settings"
+    file: bool = False
+
+    def label(self, name: str, value: Any) -> str:
+        return self.labels.get(name) or f"{self.source} {name}={value!r}"
+
+    @property
+    def error(self) -> type:
+        from hairtool.errors import InputError, UsageError
+
+        return InputError if self.file else UsageError
+
+
+def unknown_setting_message(name: str) -> str:
+    """``unknown preview setting 'hair_colr' (did you mean 'hair_color'?)``, with a hint for recipe keys."""
+    import difflib
+
+    hint = difflib.get_close_matches(name, SETTING_NAMES, n=1, cutoff=0.6)
+    text = f"unknown preview setting {name!r}"
+    if hint:
+        return text + f" (did you mean {hint[0]!r}?)"
+    section, _, key = name.partition(".")
+    if key and section == "preview":
+        return text + f" (the recipe's [preview].{key} is the preview setting {key!r} here)"
+    if key:
+        return text + f" ({name} looks like a recipe key: set it when baking, hairtool bake --set {name}=...)"
+    return text + f"; known: {', '.join(SETTING_NAMES)}"
+
+
+def _number(value: Any, integer: bool) -> float | int:
+    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real):
+        raise ValueError(f"must be {'an integer' if integer else 'a number'}, not {value!r}")
+    if integer:
+        if not isinstance(value, numbers.Integral):
+            raise ValueError(f"must be an integer, not {value!r}")
+        return int(value)
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"must be a finite number, not {value!r}")
+    return value
+
+
+def _in_range(value, lo, hi, lo_open: bool = False) -> None:
+    text = lambda v: f"{v:g}" if isinstance(v, float) else str(v)  # noqa: E731
+    if (lo is not None and (value <= lo if lo_open else value < lo)) or (hi is not None and value > hi):
+        if lo is not None and hi is not None:
+            raise ValueError(f"{value!r} is outside {'(' if lo_open else '['}{text(lo)}, {text(hi)}]")
+        if lo is not None:
+            raise ValueError(f"{value!r} must be {'>' if lo_open else '>='} {text(lo)}")
+        raise ValueError(f"{value!r} must be <= {text(hi)}")
+
+
+def _sequence(value: Any, length: int | None, what: str) -> tuple:
+    if isinstance(value, str | bytes) or not isinstance(value, Sequence | np.ndarray):
+        raise ValueError(f"must be {what}, not {value!r}")
+    items = tuple(value.tolist() if isinstance(value, np.ndarray) else value)
+    if length is not None and len(items) != length:
+        raise ValueError(f"must be {what}, not {len(items)} value{'s' if len(items) != 1 else ''} {value!r}")
+    return items
+
+
+#: The rule of every setting: (kind, lower bound, upper bound, lower bound excluded) for numbers,
+#: ("color",) linear RGB >= 0, ("choice", options), ("bool",), ("size",), ("aovs",).
+_RULES: dict[str, tuple] = {
+    "resolution": ("size",),
+    "samples": ("int", 1, 8),
+    "background": ("color",),
+    "exposure": ("float", -64.0, 64.0),
+    "depth_output": ("bool",),
+    "aovs": ("aovs",),
+    "view": ("choice", ("", *VIEWS)),
+    "turntable": ("int", 0, MAX_TURNTABLE),
+    "samples_per_span": ("int", 1, 32),
+    "default_width": ("float", 0.0, None),
+    "lod": ("int", -1, None),
+    "hair_color": ("color",),
+    "hair_opacity": ("float", 0.0, 1.0),
+    "diffuse": ("float", 0.0, None),
+    "ambient": ("float", 0.0, None),
+    "primary_shift": ("float", -90.0, 90.0),
+    "primary_exponent": ("float", 0.0, None, True),
+    "primary_strength": ("float", 0.0, None),
+    "primary_color": ("color",),
+    "secondary_shift": ("float", -90.0, 90.0),
+    "secondary_exponent": ("float", 0.0, None, True),
+    "secondary_strength": ("float", 0.0, None),
+    "secondary_tint": ("color",),
+    "jitter_strand": ("float", 0.0, 90.0),
+    "jitter_pixel": ("float", 0.0, 90.0),
+    "seed": ("int", 0, 2**31 - 1),
+    "mesh_color": ("color",),
+    "shadow_resolution": ("int", 16, MAX_RESOLUTION),
+    "shadow_taps": ("int", 1, 36),
+    "shadow_radius": ("float", 0.0, None),
+    "shadow_bias": ("float", 0.0, None),
+    "shadow_eval": ("choice", ("vertex", "pixel")),
+    "absorption": ("float", 0.0, None),
+    "blending": ("choice", ("auto", "kbuffer", "alpha_to_coverage")),
+    "kbuffer_size": ("int", 1, 16),
+    "tile_size": ("int", 4, 256),
+}
+
+
+def check_setting(name: str, value: Any) -> Any:
+    """``value`` as setting ``name`` holds it (float, int, bool, str, tuple), after its type and range
+    check; raises ValueError with the rule (``must be 3 numbers >= 0 (linear RGB), not 'red'``).
+
+    The one check of every preview setting: flags, ``--set``, a bake's recipe and Python arguments.
+    """
+    rule = _RULES[name]
+    kind = rule[0]
+    if kind in ("int", "float"):
+        number = _number(value, kind == "int")
+        _in_range(number, rule[1], rule[2], len(rule) > 3 and rule[3])
+        return number
+    if kind == "bool":
+        if not isinstance(value, bool | np.bool_):
+            raise ValueError(f"must be true or false, not {value!r}")
+        return bool(value)
+    if kind == "choice":
+        if not isinstance(value, str) or value not in rule[1]:
+            named = [o for o in rule[1] if o]
+            raise ValueError(f"must be one of {', '.join(named)}, not {value!r}")
+        return value
+    if kind == "color":
+        what = "3 numbers >= 0 (linear RGB, e.g. [0.3, 0.2, 0.1])"
+        items = _sequence(value, 3, what)
+        try:
+            rgb = tuple(_number(v, False) for v in items)
+        except ValueError:
+            raise ValueError(f"must be {what}, not {value!r}") from None
+        if min(rgb) < 0:
+            raise ValueError(f"must be {what}, not {value!r}")
+        return rgb
+    if kind == "size":
+        what = f"[width, height] in pixels, each 1..{MAX_RESOLUTION}"
+        items = _sequence(value, 2, what)
+        try:
+            size = tuple(_number(v, True) for v in items)
+        except ValueError:
+            raise ValueError(f"must be {what}, not {value!r}") from None
+        if min(size) < 1 or max(size) > MAX_RESOLUTION:
+            raise ValueError(f"{size[0]}x{size[1]} is outside 1x1..{MAX_RESOLUTION}x{MAX_RESOLUTION} pixels")
+        return size
+    if kind == "aovs":
+        names = (value,) if isinstance(value, str) else _sequence(value, None, "a list of AOV names")
+        bad = [a for a in names if a not in AOV_CHANNELS]
+        if bad:
+            raise ValueError(f"unknown AOV {', '.join(map(repr, bad))}; known: {', '.join(AOV_CHANNELS)}")
+        return tuple(dict.fromkeys(names))
+    raise AssertionError(kind)  # a rule this function does not know: a programming error
+
+
+def parse_set_option(text: str) -> tuple[str, Any]:
+    """``--set KEY=VALUE`` of the preview -> (key, value), VALUE parsed as TOML (``samples=3``,
+    ``'hair_color=[0.6, 0.4, 0.2]'``); a value that is not TOML and does not start like a TOML string,
+    array or table is a bare word (``blending=kbuffer``). Raises UsageError (exit 2) on a malformed
+    option; the key and value are checked with the settings (:meth:`PreviewSettings.from_layers`)."""
+    import tomllib
+
+    from hairtool.errors import UsageError
+
+    example = "expected KEY=VALUE, e.g. --set shadow_taps=36 (the value in TOML syntax)"
+    if "=" not in text:
+        raise UsageError(f"--set {text!r}: no '=': {example}")
+    key, raw = (part.strip() for part in text.split("=", 1))
+    if not key:
+        raise UsageError(f"--set {text!r}: no key before '=': {example}")
+    try:
+        return key, tomllib.loads(f"value = {raw}")["value"]
+    except tomllib.TOMLDecodeError as exc:
+        if raw[:1] in ("[", "{", '"', "'"):
+            raise UsageError(f"--set {text!r}: the value {raw!r} is not a TOML value ({exc})") from None
+        return key, raw
+
+
+#: Every preview setting's name, in the dataclass's order.
+SETTING_NAMES = tuple(f.name for f in fields(PreviewSettings))
+assert set(SETTING_NAMES) == set(_RULES), "every preview setting needs a rule in _RULES"
 
 
 @dataclass(frozen=True, eq=False)

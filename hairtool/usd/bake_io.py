@@ -1,6 +1,6 @@
 """Store bake data in USD (under hairtool's codeless API schemas) and load it back.
 
-Layout, below the groom's root prim (``/Groom``):
+Layout, below hairtool's prim in the output (``/Groom/hairtool`` by default, README "Output"):
 
 - ``bake`` (Scope, ``HairtoolBakeAPI``): relationships to the guide and scalp prims, the recipe
   (JSON), per-guide root frames and validity;
@@ -84,9 +84,14 @@ def write_bake(
     bake: Bake,
     guide_prims: list[str],
     scalp_prims: list[str],
-    density_map: str = "",
+    hair_root: str | None = None,
 ) -> str:
-    """Author ``bake`` under ``root`` (e.g. ``/Groom``); returns the bake prim path."""
+    """Author ``bake`` as ``root/bake`` (``root`` e.g. ``/Groom/hairtool``); returns its path.
+
+    The relationships target the guide and scalp prims at their authored paths and, where given,
+    the final hair's root ``hair_root``. The maps (``hairtool:bake:densityMap``,
+    ``combinationMap``) are asset paths the caller authors once they are known.
+    """
     schemas.register()
     path = f"{root.rstrip('/')}/bake"
     scope = UsdGeom.Scope.Define(stage, path).GetPrim()
@@ -96,6 +101,8 @@ def write_bake(
     scope.GetRelationship("hairtool:bake:scalp").SetTargets([Sdf.Path(p) for p in scalp_prims])
     scope.GetRelationship("hairtool:bake:children").SetTargets([Sdf.Path(f"{path}/children")])
     scope.GetRelationship("hairtool:bake:clumps").SetTargets([Sdf.Path(f"{path}/clumps")])
+    if hair_root:
+        scope.GetRelationship("hairtool:bake:hair").SetTargets([Sdf.Path(hair_root)])
     scope.GetAttribute("hairtool:bake:guideRootNormals").Set(
         Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(bake.guide_root_normal, np.float32))
     )
@@ -105,7 +112,6 @@ def write_bake(
     scope.GetAttribute("hairtool:bake:guideValid").Set(
         Vt.IntArray.FromNumpy(bake.guide_valid.astype(np.int32))
     )
-    scope.GetAttribute("hairtool:bake:densityMap").Set(density_map)
 
     for sub, api_name, table, pts, normals in (
         ("children", schemas.CHILDREN_API, _CHILD_PRIMVARS, bake.root_position, bake.root_normal),
@@ -113,6 +119,7 @@ def write_bake(
     ):
         points = UsdGeom.Points.Define(stage, f"{path}/{sub}")
         points.GetPrim().ApplyAPI(api_name)
+        points.CreatePurposeAttr(UsdGeom.Tokens.guide)  # data, not geometry to render
         points.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(pts, np.float32)))
         points.CreateNormalsAttr(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(normals, np.float32)))
         points.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
@@ -149,6 +156,28 @@ def _read_primvars(prim, table: dict, file: str) -> dict:
     return out
 
 
+def find_bake(stage: Usd.Stage, file: str) -> Usd.Prim:
+    """The only prim with ``HairtoolBakeAPI`` (InputError where there is none, or several)."""
+    schemas.register()
+    found = [p for p in stage.Traverse() if p.HasAPI(schemas.BAKE_API)]
+    if not found:
+        raise InputError(
+            f"{file}: holds no bake data (no prim with {schemas.BAKE_API}); run `hairtool bake` first"
+        )
+    if len(found) > 1:
+        raise InputError(f"{file}: holds {len(found)} bakes: {', '.join(str(p.GetPath()) for p in found)}")
+    return found[0]
+
+
+def hairtool_prim_of(stage: Usd.Stage, file: str) -> str:
+    """hairtool's prim of a bake output (the parent of the bake's hair, or of the bake itself)."""
+    scope = find_bake(stage, file)
+    rel = scope.GetRelationship("hairtool:bake:hair")
+    targets = rel.GetTargets() if rel else []
+    anchor = targets[0] if targets else scope.GetPath()
+    return str(anchor.GetParentPath())
+
+
 def read_bake(stage: Usd.Stage, file: str, bake_path: str | None = None) -> tuple[Bake, list[str], list[str]]:
     """Load the bake data of a stage written by :func:`write_bake`.
 
@@ -157,16 +186,7 @@ def read_bake(stage: Usd.Stage, file: str, bake_path: str | None = None) -> tupl
     """
     schemas.register()
     if bake_path is None:
-        found = [p for p in stage.Traverse() if p.HasAPI(schemas.BAKE_API)]
-        if not found:
-            raise InputError(
-                f"{file}: holds no bake data (no prim with {schemas.BAKE_API}); run `hairtool bake` first"
-            )
-        if len(found) > 1:
-            raise InputError(
-                f"{file}: holds {len(found)} bakes: {', '.join(str(p.GetPath()) for p in found)}"
-            )
-        scope = found[0]
+        scope = find_bake(stage, file)
     else:
         scope = stage.GetPrimAtPath(bake_path)
         if not scope or not scope.HasAPI(schemas.BAKE_API):

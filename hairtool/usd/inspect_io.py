@@ -1,17 +1,17 @@
 """Read everything ``hairtool inspect`` shows from one USD file, as plain arrays.
 
-A baked file (``hairtool bake``) holds the guides, the scalp with its per-triangle density
-(``primvars:hairtool:density``, uniform), the bake data (``HairtoolBakeAPI``) and the final hair
-(``<root>/hair/lod{i}``, BasisCurves with uniform ``hairtool:guide``/``clumpId``/``childId``, or
-an Xform of such chunk prims for large grooms, read as one level: :mod:`hairtool.usd.hair_io`).
-An un-baked groom holds guides and a scalp only; :func:`read_inspect_data` reads whatever is there.
+A baked file (``hairtool bake``) composes over its groom: the guides, the scalp with its per-triangle
+density (``primvars:hairtool:density``, uniform), the bake data (``HairtoolBakeAPI``) and the final
+hair, found through the bake's ``hairtool:bake:hair`` (``<hairtool prim>/hair/lod{i}``, BasisCurves
+with uniform ``hairtool:guide``/``clumpId``/``childId``, or an Xform of chunk prims for large grooms,
+read as one level: :mod:`hairtool.usd.hair_io`). An un-baked groom holds guides and a scalp only;
+:func:`read_inspect_data` reads whatever is there.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import os
-import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -22,13 +22,11 @@ from hairtool.bake import Bake
 from hairtool.curves import Curves, Scalp
 from hairtool.errors import InputError, location
 from hairtool.usd import schemas
-from hairtool.usd.hair_io import level_curve_prims
+from hairtool.usd.hair_io import find_hair_roots, level_curve_prims, lod_levels
 from hairtool.usd.read import _stage_frame, normalize_curves, open_stage, read_groom, read_raw_curves
 
 #: The per-triangle density primvar the bake authors on the scalp (hairs per scene unit²).
 DENSITY_PRIMVAR = "hairtool:density"
-
-_LOD_NAME = re.compile(r"^lod(\d+)$")
 
 
 @dataclass(frozen=True, eq=False)
@@ -91,27 +89,22 @@ def read_face_density(stage: Usd.Stage, file: str, scalp: Scalp) -> np.ndarray |
     return out if found else None
 
 
-def _hair_prims(stage: Usd.Stage, root: str) -> list[Usd.Prim]:
-    """BasisCurves ``<root>/hair/lod{i}`` in level order (empty where there is no final hair)."""
-    hair = stage.GetPrimAtPath(f"{root.rstrip('/')}/hair")
-    if not hair or not hair.IsValid():
-        return []
-    levels = []
-    for child in hair.GetChildren():
-        match = _LOD_NAME.match(child.GetName())
-        if match and level_curve_prims(child):  # one BasisCurves, or an Xform of chunk prims
-            levels.append((int(match.group(1)), child))
-    return [prim for _, prim in sorted(levels, key=lambda pair: pair[0])]
+def _hair_prims(stage: Usd.Stage) -> list[Usd.Prim]:
+    """The final hair's levels in order: the bake's ``hairtool:bake:hair`` target, else the first
+    prim whose children are ``lod{i}`` levels (empty where there is no final hair)."""
+    bake = next((p for p in stage.Traverse() if p.HasAPI(schemas.BAKE_API)), None)
+    roots = find_hair_roots(stage, bake)
+    return lod_levels(roots[0]) if roots else []
 
 
 def read_hair_levels(
-    stage: Usd.Stage, root: str, time: float | None = None
+    stage: Usd.Stage, time: float | None = None
 ) -> tuple[tuple[Curves, ...], tuple[str, ...]]:
-    """Final hair per LOD level under ``root`` (e.g. ``/Groom``), normalized like guides, and the paths.
+    """Final hair per LOD level (:func:`_hair_prims`), normalized like guides, and the paths.
 
     Read without re-validating (the bake wrote it); world transforms and the stage's frame applied.
     """
-    prims = _hair_prims(stage, root)
+    prims = _hair_prims(stage)
     cache = UsdGeom.XformCache(Usd.TimeCode.EarliestTime() if time is None else Usd.TimeCode(time))
     frame = _stage_frame(str(UsdGeom.GetStageUpAxis(stage)), None, 1.0)
     levels = tuple(
@@ -124,15 +117,10 @@ def read_hair_levels(
 def _guides_besides_hair(stage: Usd.Stage) -> list[str]:
     """Default guides of a file holding final hair but no bake (``hairtool interpolate`` output).
 
-    Every BasisCurves prim except the ``<root>/hair/lod{i}`` levels; empty (``read_groom``'s
+    Every BasisCurves prim except the final hair's levels; empty (``read_groom``'s
     own default) where the file has no final hair.
     """
-    hair = {
-        str(c.GetPath())
-        for root in stage.GetPseudoRoot().GetChildren()
-        for p in _hair_prims(stage, str(root.GetPath()))
-        for c in level_curve_prims(p)
-    }
+    hair = {str(c.GetPath()) for p in _hair_prims(stage) for c in level_curve_prims(p)}
     if not hair:
         return []
     return [
@@ -140,11 +128,6 @@ def _guides_besides_hair(stage: Usd.Stage) -> list[str]:
         for p in stage.Traverse()
         if p.IsA(UsdGeom.BasisCurves) and str(p.GetPath()) not in hair
     ]
-
-
-def _root_of(paths: Sequence[str]) -> str:
-    first = paths[0].strip("/").split("/")[0] if paths else "Groom"
-    return f"/{first}"
 
 
 def read_inspect_data(
@@ -186,7 +169,7 @@ def read_inspect_data(
     density = read_face_density(stage, file, groom.scalp) if groom.scalp is not None else None
     if baked is not None and density is not None:
         baked = dataclasses.replace(baked, density=density)
-    hair, hair_paths = read_hair_levels(stage, _root_of(list(groom.guides.group_names)), time)
+    hair, hair_paths = read_hair_levels(stage, time)
     return InspectData(
         source=file,
         guides=groom.guides,

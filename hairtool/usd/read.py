@@ -88,6 +88,9 @@ def open_stage(path: str | os.PathLike) -> Usd.Stage:
         raise InputError(f"{path}: not a readable USD stage ({reason})") from None
     if stage is None:
         raise InputError(f"{path}: not a readable USD stage")
+    from hairtool.usd.compose import check_composition
+
+    check_composition(stage, path)
     return stage
 
 
@@ -104,23 +107,72 @@ def scan_stage(stage: Usd.Stage) -> dict[str, list[str]]:
 
 
 def _resolve(stage: Usd.Stage, file: str, requested: Sequence[str], schema, what: str, flag: str) -> list:
-    """Prims named on the command line; a named parent stands for every prim of the type below it."""
+    """Prims named on the command line; a named parent stands for every prim of the type below it.
+
+    A path that is not a valid absolute prim path, names no prim, or names a prim that neither is nor
+    holds a ``what`` is a :class:`UsageError` (exit 2) naming it, with the stage's near matches.
+    """
     found = []
     for path in requested:
-        prim = stage.GetPrimAtPath(path) if Sdf.Path.IsValidPathString(path) else None
-        if prim is None or not prim.IsValid():
-            raise InputError(f"{location(file, path)}: no such prim ({flag} {path})")
-        if prim.IsA(schema):
+        problem = _not_a_prim_path(path)
+        if problem:  # not a place on the stage: no file:/prim prefix
+            raise UsageError(f"{file}: {flag} {path!r} {problem}; {_suggest(stage, path, schema, what)}")
+        prim = stage.GetPrimAtPath(path)
+        if not prim or not prim.IsValid():
+            problem = "no such prim"
+        elif prim.IsA(schema):
             found.append(prim)
             continue
-        below = [p for p in Usd.PrimRange(prim) if p.IsA(schema)]
-        if not below:
-            raise InputError(
-                f"{location(file, path)}: is a {prim.GetTypeName() or 'typeless prim'}, "
-                f"not a {what}, and holds none ({flag} {path})"
-            )
-        found.extend(below)
+        else:
+            below = [p for p in Usd.PrimRange(prim) if p.IsA(schema)]
+            if below:
+                found.extend(below)
+                continue
+            kind = str(prim.GetTypeName()) or "typeless prim"
+            article = "an" if kind[0].lower() in "aeioux" else "a"  # an Xform
+            problem = f"is {article} {kind}, not a {what}, and holds none"
+        raise UsageError(
+            f"{location(file, path)}: {problem} ({flag} {path}); {_suggest(stage, path, schema, what)}"
+        )
     return found
+
+
+def _not_a_prim_path(path: str) -> str:
+    """What keeps ``path`` from being an absolute prim path ("" where it is one)."""
+    valid = Sdf.Path.IsValidPathString(path)  # True, or (False, reason)
+    if not (valid[0] if isinstance(valid, tuple) else valid):
+        return "is not a valid prim path"
+    sdf_path = Sdf.Path(path)
+    if not sdf_path.IsAbsolutePath():
+        return "is not an absolute prim path (one that starts with /)"
+    if sdf_path.IsPropertyPath():
+        return "names a property, not a prim"
+    if not (sdf_path.IsPrimPath() or sdf_path == Sdf.Path.absoluteRootPath):
+        return "is not a prim path"
+    return ""
+
+
+def _suggest(stage: Usd.Stage, path: str, schema, what: str) -> str:
+    """``did you mean /Groom/guides?``: the nearest of the stage's prims of the type and their parents
+    (difflib; not the named path's own parents unless of the type), else the prims of the type."""
+    import difflib
+
+    typed = [str(p.GetPath()) for p in _prims_of_type(stage, schema)]
+    if not typed:
+        return f"the stage has no {what} prim"
+    target = path if path.startswith("/") else "/" + path
+    target = target.split(".", 1)[0].split("{", 1)[0]
+    of_type = set(typed)
+    candidates = [
+        c
+        for c in dict.fromkeys(str(a) for t in typed for a in Sdf.Path(t).GetPrefixes())
+        if c != path and (c in of_type or not target.startswith(c + "/"))
+    ]
+    close = difflib.get_close_matches(target, candidates, n=1, cutoff=0.6)
+    if close:
+        return f"did you mean {close[0]}?"
+    shown = ", ".join(typed[:5]) + (f" and {len(typed) - 5} more" if len(typed) > 5 else "")
+    return f"{what} prims here: {shown}"
 
 
 def _default_guides(stage: Usd.Stage, file: str) -> list[Usd.Prim]:
@@ -142,10 +194,41 @@ def _default_guides(stage: Usd.Stage, file: str) -> list[Usd.Prim]:
     )
 
 
-def _default_scalp(stage: Usd.Stage, file: str) -> list[Usd.Prim]:
+def _named_scalp(stage: Usd.Stage, file: str, guide_prims: Sequence[Usd.Prim]) -> list[Usd.Prim] | None:
+    """The meshes a ``hairtool:scalp`` relationship names, on the first guide prim or the nearest
+    prim above it that has one (the sample's guides name their scalp so), or None."""
+    from hairtool.usd.write import SCALP_RELATIONSHIP
+
+    if not guide_prims:
+        return None
+    prim = guide_prims[0]
+    while prim and not prim.IsPseudoRoot():
+        rel = prim.GetRelationship(SCALP_RELATIONSHIP)
+        if rel and rel.GetTargets():
+            where = f"{prim.GetPath()}.{SCALP_RELATIONSHIP}"
+            return _resolve(stage, file, [str(t) for t in rel.GetTargets()], UsdGeom.Mesh, "Mesh", where)
+        prim = prim.GetParent()
+    return None
+
+
+def _bake_scalp(stage: Usd.Stage, file: str) -> list[Usd.Prim] | None:
+    """The scalp meshes of the stage's bake (its ``hairtool:bake:scalp``), or None without one."""
+    for prim in stage.Traverse():
+        if prim.HasAPI("HairtoolBakeAPI"):
+            targets = prim.GetRelationship("hairtool:bake:scalp").GetTargets()
+            where = f"{prim.GetPath()}.hairtool:bake:scalp"
+            return _resolve(stage, file, [str(t) for t in targets], UsdGeom.Mesh, "Mesh", where) or None
+    return None
+
+
+def _default_scalp(stage: Usd.Stage, file: str, guide_prims: Sequence[Usd.Prim] = ()) -> list[Usd.Prim]:
+    """The only Mesh; else the meshes the guides name (:func:`_named_scalp`); else a usage error."""
     meshes = _prims_of_type(stage, UsdGeom.Mesh)
     if len(meshes) <= 1:
         return meshes
+    named = _named_scalp(stage, file, guide_prims)
+    if named is not None:
+        return named
     listing = "\n  ".join(str(p.GetPath()) for p in meshes)
     raise UsageError(
         f"{file}: holds {len(meshes)} Mesh prims; say which is the scalp with --scalp PRIM "
@@ -174,10 +257,12 @@ def select_prims(
         guide_prims = _default_guides(stage, file)
     if scalp:
         scalp_prims = _resolve(stage, file, scalp, UsdGeom.Mesh, "Mesh", "--scalp")
-    elif all_prims:
-        scalp_prims = _prims_of_type(stage, UsdGeom.Mesh)
+    elif all_prims:  # the scalp a bake or the guides name, else every mesh
+        scalp_prims = _bake_scalp(stage, file) or _named_scalp(stage, file, guide_prims)
+        if scalp_prims is None:
+            scalp_prims = _prims_of_type(stage, UsdGeom.Mesh)
     else:
-        scalp_prims = _default_scalp(stage, file)
+        scalp_prims = _default_scalp(stage, file, guide_prims)
     return guide_prims, scalp_prims
 
 
@@ -559,7 +644,7 @@ def read_groom(
         time_codes=tuple(time_codes),
         time=time,
     )
-    findings += validate.check_groom(file, groom)
+    findings += validate.check_groom(file, groom, {r.path: r.st is not None for r in raw_meshes})
     validate.raise_on_errors(file, findings, strict=strict)
     return groom, findings
 

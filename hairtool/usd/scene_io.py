@@ -6,7 +6,10 @@ Which prims (docs/preview.md, "What is read"):
   ``renderSettingsPrimPath``, or the only Settings prim); else the only ``UsdGeom.Camera``; else the
   automatic framing of :func:`hairtool.preview.scene.auto_camera`. Several cameras and none chosen
   is a usage error. Focal length, apertures and their offsets, clipping range, projection and the
-  world transform are honoured (its scale is removed, so view depth is in scene units).
+  world transform are honoured (its scale is removed, so view depth is in scene units). The automatic
+  camera looks from the side the groom faces (:func:`hairtool.preview.scene.facing_direction`, from
+  the roots read here), or from the settings' ``view`` (always automatic, even with a stage camera),
+  or orbits (``turntable``).
 - **Lights**: every visible ``UsdLux.DistantLight``, ``SphereLight``, ``RectLight`` and
   ``DomeLight`` (intensity x 2^exposure, colour, ``inputs:shadow:enable``; sphere radius and
   ``treatAsPoint``; rect width, height and ``normalize``; a dome never casts shadows, and textures
@@ -21,24 +24,39 @@ Which prims (docs/preview.md, "What is read"):
   (below); so does a bake, with the levels of its recipe.
 - **Time**: everything (points, transforms, camera, lights, visibility) is read at ``time`` (a USD
   time code); None reads the default time, falling back to the earliest time sample, as every
-  hairtool reader does.
+  hairtool reader does. On a stage with time samples, a time outside them is a usage error
+  (:func:`hairtool.errors.check_in_range`).
 - **Meshes**: every visible Mesh (opaque, ``displayColor`` or the default mesh colour).
-- **Resolution**: the argument, else ``UsdRender.Settings.resolution``, else the settings'.
+- **Resolution**: the argument (or a settings layer's), else the ``UsdRender.Settings`` prim's
+  ``resolution`` (its schema fallback, 2048 x 1080, where a Settings prim is chosen but no resolution
+  is authored), else the settings' (the bake's recorded recipe, else the default).
+- **Settings**: the ``[preview]`` section of the recipe recorded by the bake whose hair is rendered
+  (``hairtool:bake:recipe``) under the caller's layers (flags, ``--set``), all through
+  :meth:`hairtool.preview.scene.PreviewSettings.from_layers`.
 
 LOD: the distance from the camera to the centre of lod0's world bounding box (or the LOD
 heuristic's authored ``center``, in the LOD root's space) picks level i, the number of
 ``/Groom/hairLodDistance`` thresholds at or below that distance (so level 0 below the first
 threshold). ``PreviewSettings.lod >= 0`` forces a level (clamped to the chain).
 
-Prims of purpose ``guide`` or ``proxy`` and invisible prims are never rendered.
+Purpose: what is found by search (no ``--hair``, or below a named ``--hair`` prim) renders only as
+USD renders by default: invisible prims never, and prims of purpose ``default`` or ``render`` (a
+bake output's guides have purpose ``guide``; ``proxy`` stands in for render geometry). A named
+``--hair`` prim is rendered whatever its purpose, and below one the ``guide`` purpose is searched
+too (``--hair /Groom/guides`` shows a bake's guides); ``proxy`` never. A bake prim is data, not
+geometry: it is interpolated whatever its purpose (only its visibility counts).
+
+Fallbacks: every attribute that is not authored reads as the USD schema's fallback (``Get()``, or
+the prim definition's fallback; docs/preview.md lists each with the preview's value).
 """
 
 from __future__ import annotations
 
+import json
 import os
 import re
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from pxr import Sdf, Usd, UsdGeom, UsdLod, UsdLux, UsdRender
@@ -46,16 +64,21 @@ from pxr import Sdf, Usd, UsdGeom, UsdLod, UsdLux, UsdRender
 from hairtool import validate
 from hairtool.bake import Bake
 from hairtool.curves import Curves
-from hairtool.errors import InputError, UsageError, location
+from hairtool.errors import InputError, UsageError, check_in_range, location
 from hairtool.preview.scene import (
+    FACING_ROOTS,
     Camera,
+    Facing,
     Light,
     Mesh,
     PreviewScene,
     PreviewSettings,
-    auto_camera,
+    SettingsLayer,
+    check_setting,
     empty_hair,
     empty_mesh,
+    facing_direction,
+    view_cameras,
 )
 from hairtool.usd import schemas
 from hairtool.usd.hair_io import level_curve_prims
@@ -70,7 +93,11 @@ from hairtool.usd.read import (
 )
 
 _LOD_NAME = re.compile(r"lod(\d+)$")
-_SKIPPED_PURPOSES = ("guide", "proxy")
+#: The purposes USD renders by default (``UsdGeomImageable``: "default" and "render"; not "proxy",
+#: not "guide").
+RENDER_PURPOSES = (UsdGeom.Tokens.default_, UsdGeom.Tokens.render)
+#: Below a prim named with ``--hair``: guides too (never proxies, which stand in for render prims).
+PICKED_PURPOSES = (*RENDER_PURPOSES, UsdGeom.Tokens.guide)
 
 
 @dataclass
@@ -111,13 +138,41 @@ def _time(time: float | None = None) -> Usd.TimeCode:
     return Usd.TimeCode.EarliestTime() if time is None else Usd.TimeCode(time)
 
 
-def _rendered(prim: Usd.Prim, time: float | None = None) -> bool:
+def _rendered(
+    prim: Usd.Prim, time: float | None = None, purposes: Sequence[str] | None = RENDER_PURPOSES
+) -> bool:
+    """Whether ``prim`` is visible at ``time`` and of one of ``purposes`` (None: any purpose).
+
+    Visibility (fallback ``inherited``) and purpose (fallback ``default``) are computed as USD does,
+    through the ancestors.
+    """
     img = UsdGeom.Imageable(prim)
     if not img:
         return True
     if img.ComputeVisibility(_time(time)) == UsdGeom.Tokens.invisible:
         return False
-    return img.ComputePurpose() not in _SKIPPED_PURPOSES
+    return purposes is None or img.ComputePurpose() in purposes
+
+
+def schema_fallback(prim: Usd.Prim, name: str):
+    """USD's fallback value of attribute ``name`` on ``prim``: its prim definition's (type and applied
+    API schemas), else the ``LightAPI``'s or ``ShadowAPI``'s (lights that do not apply them), else None."""
+    value = prim.GetPrimDefinition().GetAttributeFallbackValue(name)
+    if value is None:
+        registry = Usd.SchemaRegistry()
+        for api in ("LightAPI", "ShadowAPI"):
+            definition = registry.FindAppliedAPIPrimDefinition(api)
+            value = definition.GetAttributeFallbackValue(name) if definition else None
+            if value is not None:
+                break
+    return value
+
+
+def _value(prim: Usd.Prim, name: str, tc: Usd.TimeCode):
+    """The value of ``name`` at ``tc``: authored, else the schema fallback (None where neither)."""
+    attr = prim.GetAttribute(name)
+    value = attr.Get(tc) if attr else None
+    return schema_fallback(prim, name) if value is None else value
 
 
 def _column(m) -> np.ndarray:
@@ -126,8 +181,17 @@ def _column(m) -> np.ndarray:
 
 
 def _prim_at(stage: Usd.Stage, file: str, path: str, flag: str) -> Usd.Prim:
-    prim = stage.GetPrimAtPath(path) if Sdf.Path.IsValidPathString(path) else None
+    """The prim at ``path``: a flag's (``--camera``, ``--hair``) that names none is a usage error
+    (exit 2) with near matches, a relationship's is invalid input (exit 3)."""
+    valid = Sdf.Path.IsValidPathString(path) and Sdf.Path(path).IsAbsolutePath()
+    prim = stage.GetPrimAtPath(path) if valid else None
     if prim is None or not prim.IsValid():
+        if flag.startswith("--"):
+            from hairtool.usd.read import _suggest
+
+            schema = UsdGeom.Camera if flag == "--camera" else Usd.Typed
+            hint = _suggest(stage, path, schema, "Camera" if flag == "--camera" else "typed")
+            raise UsageError(f"{location(file, path)}: no such prim ({flag} {path}); {hint}")
         raise InputError(f"{location(file, path)}: no such prim ({flag} {path})")
     return prim
 
@@ -218,9 +282,7 @@ def _texture_note(prim: Usd.Prim, time: float | None) -> str | None:
 
 
 def _finite_size(file: str, prim: Usd.Prim, name: str, time: float | None) -> float:
-    attr = prim.GetAttribute(f"inputs:{name}")
-    value = attr.Get(_time(time)) if attr else None
-    value = 1.0 if value is None else float(value)
+    value = float(_value(prim, f"inputs:{name}", _time(time)))  # RectLight fallback 1
     if not (np.isfinite(value) and value >= 0.0):
         where = location(file, str(prim.GetPath()), "inputs:" + name)
         raise InputError(f"{where}: {value} must be finite and >= 0")
@@ -247,12 +309,17 @@ def read_lights(stage: Usd.Stage, time: float | None = None, file: str = "") -> 
         if not _rendered(prim, time):
             continue
         m = _column(cache.GetLocalToWorldTransform(prim))
-        api = UsdLux.LightAPI(prim)
-        intensity = float(api.GetIntensityAttr().Get(tc) or 0.0)
-        exposure = float(api.GetExposureAttr().Get(tc) or 0.0)
-        color = tuple(float(c) for c in (api.GetColorAttr().Get(tc) or (1.0, 1.0, 1.0)))
-        shadow_attr = prim.GetAttribute("inputs:shadow:enable")
-        shadow = bool(shadow_attr.Get(tc)) if shadow_attr and shadow_attr.HasValue() else True
+        # unauthored: the schema's fallbacks (intensity 1, 50000 for a DistantLight; exposure 0;
+        # colour white; shadows on, ShadowAPI's fallback, whether or not it is applied)
+        intensity = float(_value(prim, "inputs:intensity", tc))
+        exposure = float(_value(prim, "inputs:exposure", tc))
+        color = tuple(float(c) for c in _value(prim, "inputs:color", tc))
+        shadow = bool(_value(prim, "inputs:shadow:enable", tc))
+        if bool(_value(prim, "inputs:enableColorTemperature", tc)):
+            notes.append(
+                f"warning: {prim.GetPath()}.inputs:colorTemperature is ignored: the preview lights with "
+                "inputs:color only"
+            )
         common = {
             "color": color,
             "intensity": intensity * 2.0**exposure,
@@ -267,9 +334,8 @@ def read_lights(stage: Usd.Stage, time: float | None = None, file: str = "") -> 
                 continue
             lights.append(Light(kind="distant", direction=tuple(float(v) for v in d / norm), **common))
         elif prim.IsA(UsdLux.SphereLight):
-            sphere = UsdLux.SphereLight(prim)
-            radius = float(sphere.GetRadiusAttr().Get(tc) or 0.0)
-            if bool(sphere.GetTreatAsPointAttr().Get(tc)):
+            radius = float(_value(prim, "inputs:radius", tc))  # fallback 0.5
+            if bool(_value(prim, "treatAsPoint", tc)):
                 radius = 0.0
             radius *= float(np.cbrt(abs(np.linalg.det(m[:3, :3]))))
             position = tuple(float(v) for v in m[:3, 3])
@@ -283,7 +349,7 @@ def read_lights(stage: Usd.Stage, time: float | None = None, file: str = "") -> 
             if not norm > 0 or not np.isfinite(m).all():
                 notes.append(f"{prim.GetPath()}: singular transform, light skipped")
                 continue
-            normalize = bool(api.GetNormalizeAttr().Get(tc))
+            normalize = bool(_value(prim, "inputs:normalize", tc))
             if not normalize and width * height <= 0.0:
                 notes.append(f"{prim.GetPath()}: a RectLight of zero area emits nothing (skipped)")
                 continue
@@ -347,20 +413,23 @@ def _thresholds(root: Usd.Prim) -> tuple[tuple[float, ...], np.ndarray | None]:
     return (), None
 
 
-def _auto_hair(stage: Usd.Stage, top: Usd.Prim | None, time: float | None) -> list[HairChoice]:
-    """Final hair (LOD roots), else bakes, else plain visible curves, below ``top`` (None: the stage)."""
+def _auto_hair(
+    stage: Usd.Stage, top: Usd.Prim | None, time: float | None, purposes: Sequence[str] = RENDER_PURPOSES
+) -> list[HairChoice]:
+    """Final hair (LOD roots), else bakes, else plain visible curves of ``purposes``, below ``top``
+    (None: the stage). A bake prim counts whatever its purpose (it is data; its hair is rendered)."""
     prims = list(Usd.PrimRange(top)) if top is not None else list(stage.Traverse())
     roots = []
     for prim in prims:
         levels = _lod_levels(prim)
-        if levels and _rendered(prim, time):
+        if levels and _rendered(prim, time, purposes):
             roots.append(HairChoice(levels, prim))
     if roots:
         return roots
-    bakes = [HairChoice([], bake=p) for p in prims if p.HasAPI(schemas.BAKE_API) and _rendered(p, time)]
+    bakes = [HairChoice([], bake=p) for p in prims if p.HasAPI(schemas.BAKE_API) and _rendered(p, time, None)]
     if bakes:
         return bakes
-    plain = [p for p in prims if p.IsA(UsdGeom.BasisCurves) and _rendered(p, time)]
+    plain = [p for p in prims if p.IsA(UsdGeom.BasisCurves) and _rendered(p, time, purposes)]
     return [HairChoice(plain)] if plain else []
 
 
@@ -377,7 +446,7 @@ def _choose_hair(
         return [HairChoice(levels, prim)]
     if prim.HasAPI(schemas.BAKE_API):
         return [HairChoice([], bake=prim)]
-    below = _auto_hair(stage, prim, time)
+    below = _auto_hair(stage, prim, time, PICKED_PURPOSES)
     if not below:
         raise InputError(
             f"{location(file, hair)}: holds no final hair, bake or BasisCurves prim (--hair {hair})"
@@ -436,9 +505,13 @@ def _world_box(prims: Sequence[Usd.Prim], time: float | None = None) -> tuple[np
 
 
 def choose_level(thresholds: Sequence[float], distance: float, num_levels: int, forced: int = -1) -> int:
-    """The LOD level for a camera distance: how many thresholds are <= distance (clamped)."""
+    """The LOD level for a camera distance: how many thresholds are <= distance (clamped). A forced
+    level (``--set lod=N``) the hair does not have is exit 2 (the one rule, ``check_in_range``)."""
     if forced >= 0:
-        return min(int(forced), num_levels - 1)
+        from hairtool.errors import check_in_range
+
+        check_in_range("--set lod", int(forced), 0, num_levels - 1, "the hair has LOD levels")
+        return int(forced)
     level = int(np.searchsorted(np.asarray(thresholds, dtype=np.float64), distance, side="right"))
     return min(level, num_levels - 1)
 
@@ -486,6 +559,133 @@ def read_meshes(stage: Usd.Stage, file: str, default_color, time: float | None =
 # the scene
 
 
+def time_sample_range(stage: Usd.Stage) -> tuple[float, float] | None:
+    """(first, last) time sample of every attribute of the stage (value clips included), or None on
+    a static stage (no attribute has time samples)."""
+    first, last = np.inf, -np.inf
+    for prim in stage.Traverse():
+        for attr in prim.GetAttributes():
+            if not attr.ValueMightBeTimeVarying():
+                continue
+            times = attr.GetTimeSamples()
+            if times:
+                first, last = min(first, times[0]), max(last, times[-1])
+    return (float(first), float(last)) if first <= last else None
+
+
+def _recorded_recipe(stage: Usd.Stage, file: str, choices: Sequence[HairChoice]) -> tuple[dict, str] | None:
+    """(recipe, bake prim path) recorded by the bake whose hair is rendered: a chosen bake prim, or the
+    bake whose ``hairtool:bake:hair`` targets a chosen LOD root; None for hair no bake made."""
+    bakes = [c.bake for c in choices if c.bake is not None]
+    roots = {c.lod_root.GetPath() for c in choices if c.lod_root is not None}
+    if roots:
+        for prim in stage.Traverse():
+            if prim.HasAPI(schemas.BAKE_API):
+                rel = prim.GetRelationship("hairtool:bake:hair")
+                if rel and roots.intersection(rel.GetTargets()):
+                    bakes.append(prim)
+    for prim in bakes:
+        attr = prim.GetAttribute("hairtool:bake:recipe")
+        text = attr.Get() if attr else None
+        if not text:
+            continue
+        where = location(file, str(prim.GetPath()), "hairtool:bake:recipe")
+        try:
+            recipe = json.loads(text)
+        except ValueError as exc:
+            raise InputError(f"{where}: the recorded recipe is not JSON ({exc})") from None
+        if not isinstance(recipe, dict):
+            raise InputError(f"{where}: the recorded recipe is not a JSON object")
+        return recipe, str(prim.GetPath())
+    return None
+
+
+def recipe_layer(recipe: dict, file: str, bake_path: str) -> SettingsLayer | None:
+    """The ``[preview]`` section of a bake's recorded recipe as a settings layer (its errors exit 3,
+    naming the bake prim's recipe attribute and the key)."""
+    section = recipe.get("preview")
+    if not section:
+        return None
+    where = location(file, bake_path, "hairtool:bake:recipe")
+    if not isinstance(section, dict):
+        raise InputError(f"{where}: [preview] is {section!r}, not a table")
+    return SettingsLayer(
+        dict(section),
+        labels={k: f"{where}: [preview].{k} = {v!r}" for k, v in section.items()},
+        source=f"recipe of {bake_path}",
+        file=True,
+    )
+
+
+def _root_sample(prims: Sequence[Usd.Prim], time: float | None, limit: int = FACING_ROOTS):
+    """(roots (R, 3), directions (R, 3)) of at most ``limit`` strands of curve prims, evenly spread,
+    world space: each strand's first point and the step to its first point that differs."""
+    cache = UsdGeom.XformCache(_time(time))
+    raw = []
+    for prim in prims:
+        curves = UsdGeom.BasisCurves(prim)
+        points = curves.GetPointsAttr().Get(_time(time))
+        counts = curves.GetCurveVertexCountsAttr().Get(_time(time))
+        if points is None or counts is None or not len(counts):
+            continue
+        raw.append((prim, np.asarray(points, np.float64).reshape(-1, 3), np.asarray(counts, np.int64)))
+    total = sum(len(c) for _, _, c in raw)
+    stride = max(1, -(-total // limit))
+    roots, dirs = [], []
+    for prim, points, counts in raw:
+        offsets = np.zeros(len(counts) + 1, np.int64)
+        np.cumsum(counts, out=offsets[1:])
+        if offsets[-1] != len(points):
+            continue  # a malformed prim: the reader reports it where it is rendered
+        m = _column(cache.GetLocalToWorldTransform(prim))
+        world = points @ m[:3, :3].T + m[:3, 3]
+        pick = np.arange(0, len(counts), stride)
+        pick = pick[counts[pick] >= 2]
+        r, d = _roots_of(world, offsets[pick], counts[pick])
+        roots.append(r)
+        dirs.append(d)
+    if not roots:
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    return np.concatenate(roots), np.concatenate(dirs)
+
+
+def _roots_of(points: np.ndarray, first: np.ndarray, counts: np.ndarray):
+    """(roots, directions) of strands starting at ``first`` with ``counts`` points: the root and the
+    step to its first following point that differs (pinned curves repeat their end points)."""
+    roots = points[first]
+    dirs = np.zeros_like(roots)
+    for k in (3, 2, 1):  # the nearest differing point wins: written last
+        step = points[first + np.minimum(k, counts - 1)] - roots
+        moved = np.linalg.norm(step, axis=1) > 0
+        dirs[moved] = step[moved]
+    return roots, dirs
+
+
+def _facing(
+    choices: Sequence[HairChoice], baked_inputs: dict, meshes: Mesh, up_axis: str, time: float | None
+) -> Facing:
+    """The facing direction of the hair to render (:func:`~hairtool.preview.scene.facing_direction`):
+    from the roots of a bake's guides, of the coarsest level of an LOD chain, or of plain curves."""
+    prims, roots, dirs = [], [], []
+    for choice in choices:
+        if choice.bake is not None:
+            rest = baked_inputs[str(choice.bake.GetPath())][1]
+            counts = np.asarray(rest.counts, np.int64)
+            pick = np.arange(0, len(counts), max(1, -(-len(counts) // FACING_ROOTS)))
+            pick = pick[counts[pick] >= 2]
+            r, d = _roots_of(np.asarray(rest.points, np.float64), rest.offsets[:-1][pick], counts[pick])
+            roots.append(r)
+            dirs.append(d)
+        elif choice.lod_root is not None:
+            prims += level_curve_prims(choice.prims[-1])  # the fewest strands, spread as level 0's
+        else:
+            prims += choice.prims
+    r, d = _root_sample(prims, time)
+    roots.append(r)
+    dirs.append(d)
+    return facing_direction(np.concatenate(roots), np.concatenate(dirs), meshes, up_axis)
+
+
 def read_scene(
     path: str | os.PathLike,
     *,
@@ -494,43 +694,84 @@ def read_scene(
     resolution: tuple[int, int] | None = None,
     settings: PreviewSettings | None = None,
     time: float | None = None,
+    layers: Sequence[SettingsLayer] = (),
 ) -> tuple[PreviewScene, list[Curves], dict]:
     """Read a preview scene at USD time code ``time`` (None: the default / earliest time).
 
+    Settings (docs/preview.md, "Settings"): ``layers`` (flags, ``--set``, in that order of rising
+    precedence) over ``settings`` where given (a complete :class:`PreviewSettings`), else over the
+    ``[preview]`` section of the recipe recorded by the bake whose hair is rendered, over the
+    defaults; ``resolution`` (a flag) over everything, then the stage's ``UsdRender.Settings``.
+
     Returns (scene, curves, info): the scene with its camera, lights (possibly none), meshes and
     resolution but *empty* hair; the hair as one :class:`~hairtool.curves.Curves` per prim (world
-    space, normalized, not yet tessellated); info ``{"hair_prims", "lod", "lod_info", "baked"}``,
-    ``baked`` a list of :class:`BakedHair` to interpolate (bakes on a stage without final hair).
+    space, normalized, not yet tessellated); info ``{"hair_prims", "lod", "lod_info", "baked",
+    "settings", "settings_from", "recipe", "facing", "cameras"}``, ``baked`` a list of
+    :class:`BakedHair` to interpolate (bakes on a stage without final hair), ``settings`` the
+    resolved settings, ``recipe`` the recorded recipe (or None), ``facing`` the groom's
+    :class:`~hairtool.preview.scene.Facing` and ``cameras`` the automatic cameras (azimuth, camera)
+    of a view or turntable (both None with a stage camera).
     Raises InputError (unreadable stage, bad prims) or UsageError (ambiguous camera, bad time).
     """
-    settings = settings or PreviewSettings()
     file = os.fspath(path)
+    layers = list(layers)
+    if resolution is not None:
+        layers.append(SettingsLayer({"resolution": resolution}, source="resolution"))
     stage = open_stage(file)
     up_axis = str(UsdGeom.GetStageUpAxis(stage))
     meters_per_unit = float(UsdGeom.GetStageMetersPerUnit(stage))
-    rs = _render_settings(stage)
     notes: list[str] = []
-    if resolution is None and rs is not None:
-        res_attr = rs.GetResolutionAttr()
-        if res_attr.HasAuthoredValue():
-            value = res_attr.Get()
-            resolution = (int(value[0]), int(value[1]))
-    resolution = tuple(int(v) for v in (resolution or settings.resolution))
-    if resolution[0] < 1 or resolution[1] < 1:
-        raise UsageError(f"{file}: resolution {resolution[0]}x{resolution[1]} must be at least 1x1")
 
     if time is not None:
         if not np.isfinite(float(time)):
             raise UsageError(f"{file}: --frame {time} must be a finite time code")
         time = float(time)
-        if stage.HasAuthoredTimeCodeRange() and not (
-            stage.GetStartTimeCode() <= time <= stage.GetEndTimeCode()
-        ):
-            notes.append(
-                f"frame {time:g} is outside the stage's time range {stage.GetStartTimeCode():g}.."
-                f"{stage.GetEndTimeCode():g} (values are held from the nearest sample)"
-            )
+        span = time_sample_range(stage)  # a static stage renders at any frame
+        if span is not None:
+            check_in_range("--frame", time, span[0], span[1], f"{file} has time samples from frame")
     choices = _choose_hair(stage, file, hair, time)
+
+    # settings: flags over the recorded recipe (or the caller's complete settings) over the defaults
+    recorded = _recorded_recipe(stage, file, choices)
+    if settings is None:
+        base = [recipe_layer(recorded[0], file, recorded[1]) or SettingsLayer({})] if recorded else []
+        settings = PreviewSettings.from_layers(*base, *layers)
+        layers = base + layers
+    else:
+        settings = PreviewSettings.from_layers(*layers, base=settings)
+    # where each setting came from (the report's settings.from): a flag's label, or the recipe's bake
+    settings_from = {
+        name: layer.source if layer.file else layer.labels.get(name, layer.source)
+        for layer in layers
+        for name in layer.values
+    }
+    if camera and (settings.view or settings.turntable):
+        raise UsageError(
+            f"--camera {camera} and --{'view' if settings.view else 'turntable'}: a view or turntable moves "
+            "the automatic camera; give --camera or --view/--turntable, not both"
+        )
+    resolution = settings.resolution
+    rs = _render_settings(stage)
+    if rs is not None:
+        if "resolution" not in settings_from:
+            value = rs.GetResolutionAttr().Get()  # unauthored: the schema's fallback, 2048 x 1080
+            try:
+                resolution = check_setting("resolution", tuple(value))
+            except ValueError as exc:
+                raise InputError(f"{location(file, str(rs.GetPath()), 'resolution')}: {exc}") from None
+            settings = replace(settings, resolution=resolution)
+            settings_from["resolution"] = str(rs.GetPath())
+        aspect = rs.GetPixelAspectRatioAttr().Get()
+        if aspect is not None and float(aspect) != 1.0:
+            notes.append(
+                f"warning: {rs.GetPath()}.pixelAspectRatio {float(aspect):g} is ignored (square pixels)"
+            )
+        policy = rs.GetAspectRatioConformPolicyAttr().Get()
+        if policy and policy != UsdRender.Tokens.expandAperture:
+            notes.append(
+                f"warning: {rs.GetPath()}.aspectRatioConformPolicy {policy} is ignored (expandAperture)"
+            )
+
     meshes = read_meshes(stage, file, settings.mesh_color, time)
     # bakes: the bake data, rest guides and posed guide points (the render interpolates them)
     baked_inputs = {}
@@ -548,12 +789,18 @@ def read_scene(
     m_lo, m_hi = meshes.bounds()
     lo, hi = np.minimum(h_lo, m_lo), np.maximum(h_hi, m_hi)
 
-    cam_prim = _choose_camera_prim(stage, file, camera, rs)
+    automatic = bool(settings.view or settings.turntable)
+    cam_prim = None if automatic else _choose_camera_prim(stage, file, camera, rs)
+    facing, cameras = None, None
     if cam_prim is not None:
         cam = read_camera(cam_prim, file, time)
     else:
-        cam = auto_camera(lo, hi, up_axis, resolution[0], resolution[1])
-        notes.append("no camera: automatic framing")
+        facing = _facing(choices, baked_inputs, meshes, up_axis, time)
+        w, h = resolution
+        cameras = view_cameras(lo, hi, up_axis, w, h, facing.direction, settings.view, settings.turntable)
+        cam = cameras[0][1]
+        view = settings.view or "front"
+        notes.append(f"automatic framing: {view} view" if automatic else "no camera: automatic framing")
     lights, light_notes = read_lights(stage, time, file)
     notes += light_notes
 
@@ -618,5 +865,10 @@ def read_scene(
         "lod": level_used,
         "lod_info": lod_info,
         "baked": baked,
+        "settings": settings,
+        "settings_from": settings_from,
+        "recipe": recorded,
+        "facing": facing,
+        "cameras": cameras,
     }
     return scene, curves, info

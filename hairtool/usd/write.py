@@ -9,7 +9,7 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 
 import numpy as np
 from pxr import Gf, Sdf, Usd, UsdGeom, Vt
@@ -23,6 +23,9 @@ _TYPE_BASIS = {
     Basis.CATMULL_ROM: ("cubic", "catmullRom"),
 }
 _FORMATS = (".usd", ".usda", ".usdc")
+#: A relationship on the guides (or a prim above them) naming the scalp meshes: the readers'
+#: default scalp where a stage holds several meshes (the sample: a scalp cap and a head).
+SCALP_RELATIONSHIP = "hairtool:scalp"
 
 
 @contextlib.contextmanager
@@ -205,6 +208,9 @@ def write_groom(
     scalp_vertices_by_time: Mapping[float, np.ndarray] | None = None,
     scalp_face_primvars: Mapping[str, np.ndarray] | None = None,
     extra: Callable[[Usd.Stage], list[str]] | None = None,
+    meshes: Sequence[Scalp] = (),
+    mesh_vertices_by_time: Sequence[Mapping[float, np.ndarray] | None] = (),
+    scalp_relationship: bool = False,
 ) -> list[str]:
     """Write a groom: one BasisCurves prim per guide group (at the group's name) and the scalp.
 
@@ -216,6 +222,10 @@ def write_groom(
         scalp_vertices_by_time: optional {time code: (V, 3)} scalp vertices (a moving head).
         scalp_face_primvars: optional {name: (F,)} per-triangle values authored on the scalp.
         extra: called with the stage before it is saved, to author more (returns prim paths).
+        meshes: other meshes to write beside the scalp (e.g. a head), each as :func:`write_scalp`
+            writes one; ``mesh_vertices_by_time`` their time-sampled vertices (one entry each).
+        scalp_relationship: author ``hairtool:scalp`` (the scalp mesh prims) on the guides' parent
+            prim, which the readers take as the default scalp where the stage has several meshes.
     Returns:
         The prim paths written.
     """
@@ -239,6 +249,14 @@ def write_groom(
         if groom.scalp is not None:
             write_scalp(stage, groom.scalp, scalp_vertices_by_time, scalp_face_primvars)
             written += list(groom.scalp.mesh_names)
+        for k, mesh in enumerate(meshes):
+            by_time = mesh_vertices_by_time[k] if k < len(mesh_vertices_by_time) else None
+            write_scalp(stage, mesh, by_time)
+            written += list(mesh.mesh_names)
+        if scalp_relationship and groom.scalp is not None:
+            parent = Sdf.Path(curves.group_names[0]).GetParentPath()
+            rel = stage.GetPrimAtPath(parent).CreateRelationship(SCALP_RELATIONSHIP, custom=True)
+            rel.SetTargets([Sdf.Path(p) for p in groom.scalp.mesh_names])
         if extra is not None:
             written += extra(stage)
         if points_by_time or scalp_vertices_by_time:
