@@ -32,7 +32,7 @@ def import_cuda():
     ``np.vstack`` (the same function) before the import.
     """
     if not hasattr(np, "row_stack"):
-        np.vstack = np.vstack
+        setattr(np, "row_stack", np.vstack)  # noqa: B010 (a literal attribute: ruff NPY201 would rewrite it)
     from numba import cuda
 
     return cuda
