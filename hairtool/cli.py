@@ -10,7 +10,7 @@ import traceback
 import click
 from rich.console import Console
 
-from hairtool import __version__
+from hairtool import __version__, prefetch
 from hairtool.errors import EXIT_INTERNAL, EXIT_INVALID_INPUT, EXIT_OK, EXIT_USAGE, HairtoolError
 from hairtool.progress import Stages
 
@@ -343,6 +343,7 @@ def bake(
             _out.print(f"{len(report.chunks)} baked, {len(report.failed)} failed, in {report.seconds:.2f} s")
         return report, EXIT_OK if report.ok else EXIT_INVALID_INPUT
     groom = files[0]
+    prefetch.start("bake")  # an empty cache: a second core compiles kernels ahead (hairtool/prefetch.py)
     report = api.bake(
         groom,
         output,
@@ -568,6 +569,8 @@ def preview(
     for flag, value in (("samples", samples), ("view", view), ("turntable", turntable)):
         if value is not None:
             labels[flag] = f"--{flag} {value}"
+    if (device or "auto").lower() != "cuda":
+        prefetch.start("preview")  # an empty cache: a second core compiles kernels ahead
     _, report = api.preview(
         scene,
         output,

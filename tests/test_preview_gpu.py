@@ -16,7 +16,9 @@ pixels (a sample whose ownership or coverage threshold sits within rounding of a
 
 from __future__ import annotations
 
+import importlib.util
 import os
+import subprocess
 import sys
 import warnings
 from dataclasses import replace
@@ -297,3 +299,28 @@ def test_sample_bake_png_on_both_devices(tmp_path):
     d = np.abs(images["cpu"] - images["cuda"])
     print(f"sample bake PNG: mean |d| {d.mean(axis=(0, 1)) * 255} max {d.max() * 255}")
     assert (d <= 1.5 / 255).mean() >= 0.999
+
+
+def _nvvm_usable() -> bool:
+    """Whether numba-cuda and NVVM are installed here (asked in a child: this process may hold the
+    simulator)."""
+    if importlib.util.find_spec("numba_cuda") is None:
+        return False
+    probe = "from numba.cuda.cudadrv.nvvm import NVVM; NVVM().get_version()"
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_ENABLE_CUDASIM"}
+    return subprocess.run([sys.executable, "-c", probe], capture_output=True, env=env).returncode == 0
+
+
+@pytest.mark.skipif(
+    not _nvvm_usable(), reason="numba-cuda with NVVM not installed (pip install 'numba-cuda[cu13]')"
+)
+def test_every_kernel_compiles_for_a_real_gpu():
+    """The simulator never types a kernel: tests/check_cuda_compile.py records every launch's argument
+    types on the simulator and compiles each kernel to PTX for compute capability 9.0 with the real
+    numba-cuda and NVVM (no GPU needed)."""
+    script = os.path.join(os.path.dirname(__file__), "check_cuda_compile.py")
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_ENABLE_CUDASIM"}
+    run = subprocess.run([sys.executable, script], capture_output=True, text=True, env=env)
+    print(run.stdout)
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert " 0 failed" in run.stdout and "ok   hair_kernel" in run.stdout
