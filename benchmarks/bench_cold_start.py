@@ -8,6 +8,8 @@ own ``numba:compile`` events (``numba.core.event``): *self* is the time spent co
 signature less the time of the signatures it compiled on the way (its callees that were not in
 the cache), *total* includes them.  The load average and the CPU time the hypervisor stole during
 each run are printed with it (the machine is shared; wall times of a run with much steal read slow).
+A cold ``bake`` or ``preview`` starts a second process that compiles kernels ahead
+(``hairtool/prefetch.py``); its compiles are not among the command's events, only in its wall time.
 
     python benchmarks/bench_cold_start.py                     # bake, preview, warmup: cold then warm
     python benchmarks/bench_cold_start.py --commands bake     # some of them
