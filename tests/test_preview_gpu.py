@@ -324,3 +324,13 @@ def test_every_kernel_compiles_for_a_real_gpu():
     print(run.stdout)
     assert run.returncode == 0, run.stdout + run.stderr
     assert " 0 failed" in run.stdout and "ok   hair_kernel" in run.stdout
+
+
+def test_import_cuda_restores_row_stack_for_numba_cuda(monkeypatch):
+    """numba-cuda 0.30 reads ``np.row_stack``, which numpy 2.5 removed: import_cuda puts it back as
+    np.vstack (a literal assignment would be rewritten by ruff's NPY201 fix into np.vstack = np.vstack)."""
+    from hairtool.kernels import cuda_shared
+
+    monkeypatch.delattr(np, "row_stack", raising=False)
+    cuda_shared.import_cuda()
+    assert np.__dict__["row_stack"] is np.vstack
