@@ -89,7 +89,8 @@ def simulate_strands(
     rest_points: np.ndarray,  # (P, 3) float64, the guides' rest pose (stage units), strands concatenated
     counts: np.ndarray,  # (S,) int, points per strand (>= 2)
     root_points: np.ndarray,  # (F, S, 3): where each root is at each output frame (from the scalp)
-    root_frames: np.ndarray,  # (F, S, 3, 3): each root's rotation at each output frame relative to rest
+    root_frames: np.ndarray,  # (F, S, 3, 3): each root's rotation at each output frame relative to rest,
+    # column vectors: a rest point p of strand s is carried to root_points[f, s] + root_frames[f, s] @ (p - root)
     fps: float,  # output frames per second
     material: Material,
     effects: Effects,
