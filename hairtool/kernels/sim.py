@@ -1,0 +1,1008 @@
+"""Guide dynamics kernels (issue 21): XPBD strands, parallel by strand.
+
+Every kernel is serial over a range of strands, ``kernel(start, stop, worker, *args)``, run by
+:func:`hairtool.kernels.threads.parallel_range`; a strand reads only the shared inputs and writes only
+its own rows of the outputs, so the result does not depend on the split (same input, same bytes).
+
+The dynamics kernel works in SI units (metres, seconds, kilograms): the wrapper in
+:mod:`hairtool.sim` converts lengths with ``meters_per_unit`` on the way in, and the kernel divides by
+it when it writes the output frames. One substep (``dt`` seconds, fixed in time):
+
+1. kinematic points: the root (and with ``clamp`` the second point) at the substep's time, the root
+   placement and rotation linearly interpolated within the output frame (the rotation re-orthonormalized);
+2. prediction of the free points: ``v += dt (g + wind drag)`` (each term only where the scene declares
+   it), ``v *= exp(-damping dt)``, ``x += dt v``; optional global shape pull toward the rest pose carried
+   by the root frame;
+3. ``iterations`` times: stretch, solved exactly for the whole strand (the XPBD system of a chain's
+   distance constraints, J W J^T + alpha~, is tridiagonal: Thomas algorithm), then bending, one vector
+   constraint per interior point solved in a root-to-tip Gauss-Seidel sweep, then collision projection
+   (margin = strand radius);
+4. Coulomb friction against each collider's own motion, a last projection, and ``v = (x - x_prev) / dt``.
+
+Bending (a discrete rod without a twist degree of freedom): for interior point i the constraint is the
+vector ``C_i = L_i (t_i - F_{i-1} s_i)``, t_i the unit direction of segment i, F_{i-1} the frame of the
+parent segment (parallel-transported from the root frame along the current strand) and s_i the rest
+direction of segment i in the rest parent frame. It is rotation-invariant (a turning head carries the
+frames) and its energy ``|C|^2 / (2 alpha_i)`` with ``alpha_i = L_i^2 D_i / EI`` (D_i the Voronoi length
+``(L_{i-1} + L_i) / 2``) is the rod's ``EI phi^2 / (2 D)`` for a small turning angle phi. Its gradient
+includes the rotation of F_{i-1} with the parent segment (the twist reference is held), so the
+reaction torque reaches the parent and the model is conservative for planar motion.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from hairtool.kernels.threads import parallel_range
+
+#: Collider kinds in ``col_kind``.
+SPHERE = 0
+CAPSULE = 1
+PLANE = 2
+CUBE = 3
+MESH = 4
+#: Floats per collider per frame in ``col_prm`` (sphere: centre, radius; capsule: p0, p1, radius;
+#: plane: point, unit normal; cube: 3x3 linear part row-major (rows = local axes in stage, row vectors),
+#: translation, half extents; mesh: bounding sphere centre, radius).
+PRM = 16
+
+#: Indices of the float settings in ``fparams``.
+F_DT = 0  # substep, seconds
+F_DAMP = 1  # exp(-damping dt)
+F_STRETCH = 2  # stretch compliance alpha (m/N) per segment
+F_BEND = 3  # bend_compliance_scale / EI (1 / (N m^2)); < 0: no bending
+F_SHAPE = 4  # global shape pull per substep, 0..1
+F_FRICTION = 5  # Coulomb coefficient
+F_MARGIN = 6  # collision margin, metres
+F_INV_U = 7  # 1 / meters_per_unit (output in stage units)
+F_FPS = 8  # output frames per second
+F_DRAG = 9  # wind drag, 1/s
+NUM_F = 10
+
+#: Indices of the integer settings in ``iparams``.
+I_SUB = 0  # substeps per output frame
+I_ITER = 1  # iterations per substep
+I_CLAMP = 2  # 1: the second point follows the root frame
+I_GRAVITY = 3  # 1: gravity declared
+I_WIND = 4  # 1: wind declared
+I_SEED = 5  # wind gust seed
+NUM_I = 6
+
+#: Counters per strand in ``evals``.
+E_GRAVITY = 0  # point-substeps that added gravity
+E_WIND = 1  # point-substeps that evaluated the wind
+E_COLLIDE = 2  # point-collider distance queries
+NUM_E = 3
+
+#: Lengths below this (metres) count as zero when normalizing (every divisor stays a normal float).
+TINY = 1e-15
+
+
+@njit(cache=True, nogil=True, inline="always")
+def norm3(x, y, z):
+    return math.sqrt(x * x + y * y + z * z)
+
+
+@njit(cache=True, nogil=True)
+def unit_or(x, y, z, fx, fy, fz):
+    """(x, y, z) normalized, or the fallback (fx, fy, fz) where it is shorter than TINY."""
+    n = math.sqrt(x * x + y * y + z * z)
+    if n > TINY:
+        return x / n, y / n, z / n, n
+    return fx, fy, fz, n
+
+
+@njit(cache=True, nogil=True)
+def perpendicular(ux, uy, uz):
+    """A unit vector normal to the unit vector u (deterministic: crosses the least aligned axis)."""
+    ax, ay, az = abs(ux), abs(uy), abs(uz)
+    if ax <= ay and ax <= az:
+        px, py, pz = 0.0, -uz, uy
+    elif ay <= az:
+        px, py, pz = uz, 0.0, -ux
+    else:
+        px, py, pz = -uy, ux, 0.0
+    n = math.sqrt(px * px + py * py + pz * pz)
+    if n <= TINY:
+        return 1.0, 0.0, 0.0
+    return px / n, py / n, pz / n
+
+
+@njit(cache=True, nogil=True)
+def transport(tx, ty, tz, nx, ny, nz, ux, uy, uz):
+    """The normal n of a frame with tangent t carried by the minimal rotation onto the tangent u (unit
+    vectors); an exactly reversed tangent keeps n. Returns a unit normal orthogonal to u."""
+    c = tx * ux + ty * uy + tz * uz
+    if c > -1.0 + 1e-12:
+        vx = ty * uz - tz * uy
+        vy = tz * ux - tx * uz
+        vz = tx * uy - ty * ux
+        k = (vx * nx + vy * ny + vz * nz) / (1.0 + c)
+        mx = nx * c + (vy * nz - vz * ny) + vx * k
+        my = ny * c + (vz * nx - vx * nz) + vy * k
+        mz = nz * c + (vx * ny - vy * nx) + vz * k
+    else:
+        mx, my, mz = nx, ny, nz
+    d = mx * ux + my * uy + mz * uz
+    mx -= d * ux
+    my -= d * uy
+    mz -= d * uz
+    m = math.sqrt(mx * mx + my * my + mz * mz)
+    if m <= 1e-9:
+        return perpendicular(ux, uy, uz)
+    return mx / m, my / m, mz / m
+
+
+@njit(cache=True, nogil=True)
+def lerp_rotation(r0, r1, s, out):
+    """out (3, 3) = the rotation between r0 and r1 at s in [0, 1]: the linear blend, Gram-Schmidt
+    re-orthonormalized over its columns (identity where the blend degenerates)."""
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = (1.0 - s) * r0[i, j] + s * r1[i, j]
+    ax, ay, az, _ = unit_or(out[0, 0], out[1, 0], out[2, 0], 1.0, 0.0, 0.0)
+    d = out[0, 1] * ax + out[1, 1] * ay + out[2, 1] * az
+    bx, by, bz = out[0, 1] - d * ax, out[1, 1] - d * ay, out[2, 1] - d * az
+    px, py, pz = perpendicular(ax, ay, az)
+    bx, by, bz, _ = unit_or(bx, by, bz, px, py, pz)
+    out[0, 0], out[1, 0], out[2, 0] = ax, ay, az
+    out[0, 1], out[1, 1], out[2, 1] = bx, by, bz
+    out[0, 2] = ay * bz - az * by
+    out[1, 2] = az * bx - ax * bz
+    out[2, 2] = ax * by - ay * bx
+
+
+@njit(cache=True, nogil=True)
+def closest_on_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
+    """Closest point to p on triangle abc (Ericson, Real-Time Collision Detection 5.1.5) as barycentric
+    weights (wa, wb, wc), which sum to 1 and are >= 0; degenerate triangles give a vertex or an edge."""
+    abx, aby, abz = bx - ax, by - ay, bz - az
+    acx, acy, acz = cx - ax, cy - ay, cz - az
+    apx, apy, apz = px - ax, py - ay, pz - az
+    d1 = abx * apx + aby * apy + abz * apz
+    d2 = acx * apx + acy * apy + acz * apz
+    if d1 <= 0.0 and d2 <= 0.0:
+        return 1.0, 0.0, 0.0
+    bpx, bpy, bpz = px - bx, py - by, pz - bz
+    d3 = abx * bpx + aby * bpy + abz * bpz
+    d4 = acx * bpx + acy * bpy + acz * bpz
+    if d3 >= 0.0 and d4 <= d3:
+        return 0.0, 1.0, 0.0
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+        den = d1 - d3
+        v = d1 / den if den > 0.0 else 0.0
+        return 1.0 - v, v, 0.0
+    cpx, cpy, cpz = px - cx, py - cy, pz - cz
+    d5 = abx * cpx + aby * cpy + abz * cpz
+    d6 = acx * cpx + acy * cpy + acz * cpz
+    if d6 >= 0.0 and d5 <= d6:
+        return 0.0, 0.0, 1.0
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+        den = d2 - d6
+        w = d2 / den if den > 0.0 else 0.0
+        return 1.0 - w, 0.0, w
+    va = d3 * d6 - d5 * d4
+    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+        den = (d4 - d3) + (d5 - d6)
+        w = (d4 - d3) / den if den > 0.0 else 0.0
+        return 0.0, 1.0 - w, w
+    den = va + vb + vc
+    if not (den > 0.0):
+        # a degenerate triangle that fell through: its first vertex
+        return 1.0, 0.0, 0.0
+    v = vb / den
+    w = vc / den
+    return 1.0 - v - w, v, w
+
+
+@njit(cache=True, nogil=True)
+def analytic_distance(kind, prm, px, py, pz):
+    """Signed distance of p to an analytic collider (negative inside) and the outward unit normal, with
+    the parameter of the closest feature (capsule: position along the axis). prm: one row of col_prm."""
+    if kind == SPHERE:
+        dx, dy, dz = px - prm[0], py - prm[1], pz - prm[2]
+        nx, ny, nz, d = unit_or(dx, dy, dz, 0.0, 0.0, 1.0)
+        return d - prm[3], nx, ny, nz, 0.0
+    if kind == CAPSULE:
+        ax, ay, az = prm[3] - prm[0], prm[4] - prm[1], prm[5] - prm[2]
+        aa = ax * ax + ay * ay + az * az
+        u = 0.0
+        if aa > TINY * TINY:
+            u = ((px - prm[0]) * ax + (py - prm[1]) * ay + (pz - prm[2]) * az) / aa
+            u = min(1.0, max(0.0, u))
+        dx = px - (prm[0] + u * ax)
+        dy = py - (prm[1] + u * ay)
+        dz = pz - (prm[2] + u * az)
+        fx, fy, fz = perpendicular(*unit_or(ax, ay, az, 0.0, 0.0, 1.0)[:3])
+        nx, ny, nz, d = unit_or(dx, dy, dz, fx, fy, fz)
+        return d - prm[6], nx, ny, nz, u
+    if kind == PLANE:
+        d = (px - prm[0]) * prm[3] + (py - prm[1]) * prm[4] + (pz - prm[2]) * prm[5]
+        return d, prm[3], prm[4], prm[5], 0.0
+    # CUBE: p = l M + t (row vectors); local l = (p - t) M^-1
+    m00, m01, m02 = prm[0], prm[1], prm[2]
+    m10, m11, m12 = prm[3], prm[4], prm[5]
+    m20, m21, m22 = prm[6], prm[7], prm[8]
+    det = m00 * (m11 * m22 - m12 * m21) - m01 * (m10 * m22 - m12 * m20) + m02 * (m10 * m21 - m11 * m20)
+    if abs(det) <= 1e-300:
+        return 1e300, 0.0, 0.0, 1.0, 0.0
+    qx, qy, qz = px - prm[9], py - prm[10], pz - prm[11]
+    # l = q M^-1: solve l M = q, i.e. M^T l^T = q^T (Cramer with the columns of M^T = rows of M)
+    lx = (qx * (m11 * m22 - m12 * m21) - qy * (m10 * m22 - m12 * m20) + qz * (m10 * m21 - m11 * m20)) / det
+    ly = -(qx * (m01 * m22 - m02 * m21) - qy * (m00 * m22 - m02 * m20) + qz * (m00 * m21 - m01 * m20)) / det
+    lz = (qx * (m01 * m12 - m02 * m11) - qy * (m00 * m12 - m02 * m10) + qz * (m00 * m11 - m01 * m10)) / det
+    # the stage length of each local axis (distances in local units scale by it)
+    s0 = norm3(m00, m01, m02)
+    s1 = norm3(m10, m11, m12)
+    s2 = norm3(m20, m21, m22)
+    hx, hy, hz = prm[12], prm[13], prm[14]
+    ox, oy, oz = abs(lx) - hx, abs(ly) - hy, abs(lz) - hz
+    if ox > 0.0 or oy > 0.0 or oz > 0.0:
+        # outside: the closest point of the box, back in stage units
+        cx = min(max(lx, -hx), hx)
+        cy = min(max(ly, -hy), hy)
+        cz = min(max(lz, -hz), hz)
+        wx = px - (cx * m00 + cy * m10 + cz * m20 + prm[9])
+        wy = py - (cx * m01 + cy * m11 + cz * m21 + prm[10])
+        wz = pz - (cx * m02 + cy * m12 + cz * m22 + prm[11])
+        nx, ny, nz, d = unit_or(wx, wy, wz, 0.0, 0.0, 1.0)
+        return d, nx, ny, nz, 0.0
+    # inside: the nearest face in stage distance
+    dx, dy, dz = -ox * s0, -oy * s1, -oz * s2
+    if dx <= dy and dx <= dz:
+        sg = 1.0 if lx >= 0.0 else -1.0
+        return -dx, sg * m00 / max(s0, TINY), sg * m01 / max(s0, TINY), sg * m02 / max(s0, TINY), 0.0
+    if dy <= dz:
+        sg = 1.0 if ly >= 0.0 else -1.0
+        return -dy, sg * m10 / max(s1, TINY), sg * m11 / max(s1, TINY), sg * m12 / max(s1, TINY), 0.0
+    sg = 1.0 if lz >= 0.0 else -1.0
+    return -dz, sg * m20 / max(s2, TINY), sg * m21 / max(s2, TINY), sg * m22 / max(s2, TINY), 0.0
+
+
+@njit(cache=True, nogil=True)
+def mesh_distance(mesh_pts, mesh_tris, t0, t1, f0, f1, s, px, py, pz):
+    """Signed distance of p to the mesh triangles t0:t1 (vertices blended between frames f0 and f1 at s)
+    and the outward normal; the sign is the side of the closest triangle's plane, the closest triangle
+    chosen among ties by the largest |cos| between p - c and its normal (a pseudo-normal for edges and
+    vertices). Returns (d, nx, ny, nz, triangle, wa, wb, wc). O(triangles) per query."""
+    best = 1e300
+    best_align = -1.0
+    bt = -1
+    bwa, bwb, bwc = 1.0, 0.0, 0.0
+    bnx, bny, bnz = 0.0, 0.0, 1.0
+    best_sign = 1.0
+    r = 1.0 - s
+    for t in range(t0, t1):
+        ia, ib, ic = mesh_tris[t, 0], mesh_tris[t, 1], mesh_tris[t, 2]
+        ax = r * mesh_pts[f0, ia, 0] + s * mesh_pts[f1, ia, 0]
+        ay = r * mesh_pts[f0, ia, 1] + s * mesh_pts[f1, ia, 1]
+        az = r * mesh_pts[f0, ia, 2] + s * mesh_pts[f1, ia, 2]
+        bx = r * mesh_pts[f0, ib, 0] + s * mesh_pts[f1, ib, 0]
+        by = r * mesh_pts[f0, ib, 1] + s * mesh_pts[f1, ib, 1]
+        bz = r * mesh_pts[f0, ib, 2] + s * mesh_pts[f1, ib, 2]
+        cx = r * mesh_pts[f0, ic, 0] + s * mesh_pts[f1, ic, 0]
+        cy = r * mesh_pts[f0, ic, 1] + s * mesh_pts[f1, ic, 1]
+        cz = r * mesh_pts[f0, ic, 2] + s * mesh_pts[f1, ic, 2]
+        wa, wb, wc = closest_on_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz)
+        qx = px - (wa * ax + wb * bx + wc * cx)
+        qy = py - (wa * ay + wb * by + wc * cy)
+        qz = pz - (wa * az + wb * bz + wc * cz)
+        d2 = qx * qx + qy * qy + qz * qz
+        if d2 > best * (1.0 + 1e-9) + 1e-30:
+            continue
+        # face normal (counter-clockwise winding is outward)
+        fx = (by - ay) * (cz - az) - (bz - az) * (cy - ay)
+        fy = (bz - az) * (cx - ax) - (bx - ax) * (cz - az)
+        fz = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+        fx, fy, fz, _ = unit_or(fx, fy, fz, 0.0, 0.0, 0.0)
+        q = math.sqrt(d2)
+        align = abs(qx * fx + qy * fy + qz * fz) / q if q > TINY else 1.0
+        if d2 < best * (1.0 - 1e-9) - 1e-30 or align > best_align:
+            best = d2
+            best_align = align
+            bt = t
+            bwa, bwb, bwc = wa, wb, wc
+            if q > TINY:
+                sg = 1.0 if qx * fx + qy * fy + qz * fz >= 0.0 else -1.0
+                bnx, bny, bnz = sg * qx / q, sg * qy / q, sg * qz / q
+                best_sign = sg
+            else:
+                bnx, bny, bnz = fx, fy, fz
+                best_sign = 1.0
+    if bt < 0:
+        return 1e300, 0.0, 0.0, 1.0, -1, 1.0, 0.0, 0.0
+    return best_sign * math.sqrt(best), bnx, bny, bnz, bt, bwa, bwb, bwc
+
+
+@njit(cache=True, nogil=True)
+def collider_prm(col_prm, f0, f1, s, out):
+    """out (K, PRM) = the analytic colliders' parameters blended between frames f0 and f1 at s (plane
+    normals re-normalized)."""
+    for k in range(out.shape[0]):
+        for j in range(PRM):
+            out[k, j] = (1.0 - s) * col_prm[f0, k, j] + s * col_prm[f1, k, j]
+
+
+@njit(cache=True, nogil=True)
+def contact_distance(kind, k, cur, mesh_pts, mesh_tris, col_tris, f0, f1, s, px, py, pz):
+    """(d, nx, ny, nz, aux, tri, wa, wb, wc) of collider k at the current substep."""
+    if kind == MESH:
+        prm = cur[k]
+        bx, by, bz = px - prm[0], py - prm[1], pz - prm[2]
+        if bx * bx + by * by + bz * bz > prm[3] * prm[3]:
+            # outside the bounding sphere (its radius already holds the margin): far
+            return 1e300, 0.0, 0.0, 1.0, 0.0, -1, 1.0, 0.0, 0.0
+        d, nx, ny, nz, t, wa, wb, wc = mesh_distance(
+            mesh_pts, mesh_tris, col_tris[k, 0], col_tris[k, 1], f0, f1, s, px, py, pz
+        )
+        return d, nx, ny, nz, 0.0, t, wa, wb, wc
+    d, nx, ny, nz, aux = analytic_distance(kind, cur[k], px, py, pz)
+    return d, nx, ny, nz, aux, -1, 1.0, 0.0, 0.0
+
+
+@njit(cache=True, nogil=True)
+def collider_motion(
+    kind, k, cur, prv, mesh_pts, mesh_tris, f0, f1, s, s_prev, px, py, pz, aux, t, wa, wb, wc
+):
+    """Displacement over the substep of the collider's surface point under p (its kinematic motion,
+    for friction)."""
+    if kind == SPHERE or kind == PLANE:
+        return cur[k, 0] - prv[k, 0], cur[k, 1] - prv[k, 1], cur[k, 2] - prv[k, 2]
+    if kind == CAPSULE:
+        r = 1.0 - aux
+        return (
+            r * (cur[k, 0] - prv[k, 0]) + aux * (cur[k, 3] - prv[k, 3]),
+            r * (cur[k, 1] - prv[k, 1]) + aux * (cur[k, 4] - prv[k, 4]),
+            r * (cur[k, 2] - prv[k, 2]) + aux * (cur[k, 5] - prv[k, 5]),
+        )
+    if kind == MESH:
+        if t < 0:
+            return 0.0, 0.0, 0.0
+        dx = 0.0
+        dy = 0.0
+        dz = 0.0
+        ds = s - s_prev
+        for j in range(3):
+            wj = wa if j == 0 else (wb if j == 1 else wc)
+            iv = mesh_tris[t, j]
+            dx += wj * ds * (mesh_pts[f1, iv, 0] - mesh_pts[f0, iv, 0])
+            dy += wj * ds * (mesh_pts[f1, iv, 1] - mesh_pts[f0, iv, 1])
+            dz += wj * ds * (mesh_pts[f1, iv, 2] - mesh_pts[f0, iv, 2])
+        return dx, dy, dz
+    # CUBE: local coordinates of p in the current pose, placed by the previous pose
+    c = cur[k]
+    m00, m01, m02, m10, m11, m12, m20, m21, m22 = c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8]
+    det = m00 * (m11 * m22 - m12 * m21) - m01 * (m10 * m22 - m12 * m20) + m02 * (m10 * m21 - m11 * m20)
+    if abs(det) <= 1e-300:
+        return 0.0, 0.0, 0.0
+    qx, qy, qz = px - c[9], py - c[10], pz - c[11]
+    lx = (qx * (m11 * m22 - m12 * m21) - qy * (m10 * m22 - m12 * m20) + qz * (m10 * m21 - m11 * m20)) / det
+    ly = -(qx * (m01 * m22 - m02 * m21) - qy * (m00 * m22 - m02 * m20) + qz * (m00 * m21 - m01 * m20)) / det
+    lz = (qx * (m01 * m12 - m02 * m11) - qy * (m00 * m12 - m02 * m10) + qz * (m00 * m11 - m01 * m10)) / det
+    p = prv[k]
+    ox = lx * p[0] + ly * p[3] + lz * p[6] + p[9]
+    oy = lx * p[1] + ly * p[4] + lz * p[7] + p[10]
+    oz = lx * p[2] + ly * p[5] + lz * p[8] + p[11]
+    return px - ox, py - oy, pz - oz
+
+
+@njit(cache=True, nogil=True)
+def gust(t, phase0, phase1, phase2):
+    """Relative gust in [-1, 1] at time t: three incommensurate sines (0.5, 1.3, 2.9 Hz)."""
+    tau = 2.0 * math.pi
+    return (
+        0.5 * math.sin(tau * 0.5 * t + phase0)
+        + 0.3 * math.sin(tau * 1.3 * t + phase1)
+        + 0.2 * math.sin(tau * 2.9 * t + phase2)
+    )
+
+
+@njit(cache=True, nogil=True)
+def gust_phase(seed, strand, j):
+    """A deterministic phase in [0, 2 pi) from the seed, the strand and the sine's index (splitmix64)."""
+    z = (seed * 0x9E3779B97F4A7C15 + strand * 0xBF58476D1CE4E5B9 + (j + 1) * 0x94D049BB133111EB) & (
+        0xFFFFFFFFFFFFFFFF
+    )
+    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & 0xFFFFFFFFFFFFFFFF
+    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & 0xFFFFFFFFFFFFFFFF
+    z = z ^ (z >> 31)
+    return (z >> 11) * (2.0 * math.pi / 9007199254740992.0)
+
+
+@njit(cache=True, nogil=True)
+def strand_rest(rest, a, n, density_area, out_len, out_mass, out_shat, out_frame0):
+    """Rest data of one strand (points rest[a : a + n], metres): segment lengths (n - 1), point masses
+    (n) in kg (half of each adjacent segment's; floored so no mass is zero), each interior point's rest
+    child direction in the rest parent frame (out_shat[i], i = 1 .. n - 2) and the rest frame of
+    segment 0 (rows t, n, b)."""
+    total = 0.0
+    for k in range(n - 1):
+        dx = rest[a + k + 1, 0] - rest[a + k, 0]
+        dy = rest[a + k + 1, 1] - rest[a + k, 1]
+        dz = rest[a + k + 1, 2] - rest[a + k, 2]
+        out_len[k] = norm3(dx, dy, dz)
+        total += out_len[k]
+    floor = density_area * (1e-6 * total + 1e-9)
+    for i in range(n):
+        m = 0.0
+        if i > 0:
+            m += 0.5 * density_area * out_len[i - 1]
+        if i < n - 1:
+            m += 0.5 * density_area * out_len[i]
+        out_mass[i] = max(m, floor)
+    # the first segment's direction: the first non-degenerate one (else +z)
+    tx, ty, tz = 0.0, 0.0, 1.0
+    for k in range(n - 1):
+        if out_len[k] > TINY:
+            tx = (rest[a + k + 1, 0] - rest[a + k, 0]) / out_len[k]
+            ty = (rest[a + k + 1, 1] - rest[a + k, 1]) / out_len[k]
+            tz = (rest[a + k + 1, 2] - rest[a + k, 2]) / out_len[k]
+            break
+    nx, ny, nz = perpendicular(tx, ty, tz)
+    out_frame0[0, 0], out_frame0[0, 1], out_frame0[0, 2] = tx, ty, tz
+    out_frame0[1, 0], out_frame0[1, 1], out_frame0[1, 2] = nx, ny, nz
+    out_frame0[2, 0] = ty * nz - tz * ny
+    out_frame0[2, 1] = tz * nx - tx * nz
+    out_frame0[2, 2] = tx * ny - ty * nx
+    out_shat[0, 0], out_shat[0, 1], out_shat[0, 2] = 1.0, 0.0, 0.0
+    out_shat[n - 1, 0], out_shat[n - 1, 1], out_shat[n - 1, 2] = 1.0, 0.0, 0.0
+    for i in range(1, n - 1):
+        k = i
+        ux, uy, uz, _ = unit_or(
+            rest[a + k + 1, 0] - rest[a + k, 0],
+            rest[a + k + 1, 1] - rest[a + k, 1],
+            rest[a + k + 1, 2] - rest[a + k, 2],
+            tx,
+            ty,
+            tz,
+        )
+        bx, by, bz = ty * nz - tz * ny, tz * nx - tx * nz, tx * ny - ty * nx
+        out_shat[i, 0] = ux * tx + uy * ty + uz * tz
+        out_shat[i, 1] = ux * nx + uy * ny + uz * nz
+        out_shat[i, 2] = ux * bx + uy * by + uz * bz
+        # carry the rest frame onto segment i
+        nx, ny, nz = transport(tx, ty, tz, nx, ny, nz, ux, uy, uz)
+        tx, ty, tz = ux, uy, uz
+
+
+@njit(cache=True, nogil=True)
+def solve_stretch(x, w, rest_len, lam, alpha_t, n, diag, upper, rhs, cp, dirs, fx, fy, fz):
+    """One exact XPBD stretch solve of a chain: the tridiagonal (J W J^T + alpha~) dlambda = -C - alpha~
+    lambda over the n - 1 segments (Thomas algorithm), then x += W J^T dlambda. A zero-length segment
+    takes the previous segment's direction (the first: (fx, fy, fz)); a segment between two fixed points
+    is left alone."""
+    px, py, pz = fx, fy, fz
+    for k in range(n - 1):
+        dx = x[k + 1, 0] - x[k, 0]
+        dy = x[k + 1, 1] - x[k, 1]
+        dz = x[k + 1, 2] - x[k, 2]
+        ux, uy, uz, ln = unit_or(dx, dy, dz, px, py, pz)
+        dirs[k, 0], dirs[k, 1], dirs[k, 2] = ux, uy, uz
+        px, py, pz = ux, uy, uz
+        d = w[k] + w[k + 1]
+        if d > 0.0:
+            diag[k] = d + alpha_t
+            rhs[k] = -(ln - rest_len[k]) - alpha_t * lam[k]
+        else:
+            diag[k] = 1.0
+            rhs[k] = 0.0
+        if k > 0:
+            # coupling of segments k - 1 and k through their shared point k
+            upper[k - 1] = -w[k] * (dirs[k - 1, 0] * ux + dirs[k - 1, 1] * uy + dirs[k - 1, 2] * uz)
+    m = n - 1
+    # forward sweep (the matrix is symmetric: lower[k] = upper[k - 1])
+    piv = diag[0]
+    cp[0] = upper[0] / piv if m > 1 else 0.0
+    rhs[0] = rhs[0] / piv
+    for k in range(1, m):
+        piv = diag[k] - upper[k - 1] * cp[k - 1]
+        if piv < 1e-300:
+            piv = 1e-300
+        cp[k] = upper[k] / piv if k < m - 1 else 0.0
+        rhs[k] = (rhs[k] - upper[k - 1] * rhs[k - 1]) / piv
+    for k in range(m - 2, -1, -1):
+        rhs[k] -= cp[k] * rhs[k + 1]
+    # apply: dx_k = -w_k n_k dl_k, dx_k+1 = +w_k+1 n_k dl_k
+    for k in range(m):
+        dl = rhs[k]
+        lam[k] += dl
+        a = w[k] * dl
+        b = w[k + 1] * dl
+        x[k, 0] -= a * dirs[k, 0]
+        x[k, 1] -= a * dirs[k, 1]
+        x[k, 2] -= a * dirs[k, 2]
+        x[k + 1, 0] += b * dirs[k, 0]
+        x[k + 1, 1] += b * dirs[k, 1]
+        x[k + 1, 2] += b * dirs[k, 2]
+
+
+@njit(cache=True, nogil=True)
+def solve_bend(x, w, rest_len, shat, abend_t, lam, n, t0x, t0y, t0z, n0x, n0y, n0z, jm):
+    """One Gauss-Seidel sweep of the bending constraints, root to tip. (t0, n0): the frame of segment 0
+    (tangent, normal). abend_t[i] (alpha_i / dt^2) < 0 marks a constraint left out (degenerate rest).
+    lam (n, 3) the accumulated multipliers; jm (3, 3, 3) scratch for the three gradient blocks."""
+    ftx, fty, ftz = t0x, t0y, t0z
+    fnx, fny, fnz = n0x, n0y, n0z
+    for i in range(1, n - 1):
+        # the parent segment's frame, carried onto its current direction
+        e0x = x[i, 0] - x[i - 1, 0]
+        e0y = x[i, 1] - x[i - 1, 1]
+        e0z = x[i, 2] - x[i - 1, 2]
+        ux, uy, uz, l0 = unit_or(e0x, e0y, e0z, ftx, fty, ftz)
+        fnx, fny, fnz = transport(ftx, fty, ftz, fnx, fny, fnz, ux, uy, uz)
+        ftx, fty, ftz = ux, uy, uz
+        at = abend_t[i]
+        if at < 0.0 or l0 <= TINY:
+            continue
+        e1x = x[i + 1, 0] - x[i, 0]
+        e1y = x[i + 1, 1] - x[i, 1]
+        e1z = x[i + 1, 2] - x[i, 2]
+        t1x, t1y, t1z, l1 = unit_or(e1x, e1y, e1z, 0.0, 0.0, 0.0)
+        if l1 <= TINY:
+            continue
+        fbx = fty * fnz - ftz * fny
+        fby = ftz * fnx - ftx * fnz
+        fbz = ftx * fny - fty * fnx
+        st, sn, sb = shat[i, 0], shat[i, 1], shat[i, 2]
+        wx = sn * fnx + sb * fbx
+        wy = sn * fny + sb * fby
+        wz = sn * fnz + sb * fbz
+        L = rest_len[i]
+        # C = L (t1 - (st t0 + w))
+        cx = L * (t1x - (st * ftx + wx))
+        cy = L * (t1y - (st * fty + wy))
+        cz = L * (t1z - (st * ftz + wz))
+        t1 = (t1x, t1y, t1z)
+        tt = (ftx, fty, ftz)
+        ww = (wx, wy, wz)
+        a1 = L / l1
+        a0 = L / l0
+        # blocks: jm[0] = dC/dx_{i-1} = -G, jm[1] = dC/dx_i = G - A, jm[2] = dC/dx_{i+1} = A, with
+        # A = (L / l1)(I - t1 t1^T), G = -(L / l0)(st (I - t0 t0^T) - t0 w^T)
+        for r in range(3):
+            for c in range(3):
+                ident = 1.0 if r == c else 0.0
+                A = a1 * (ident - t1[r] * t1[c])
+                G = -a0 * (st * (ident - tt[r] * tt[c]) - tt[r] * ww[c])
+                jm[0, r, c] = -G
+                jm[1, r, c] = G - A
+                jm[2, r, c] = A
+        # K = sum_j w_j J_j J_j^T + alpha~ I (symmetric 3x3)
+        k00 = at
+        k01 = 0.0
+        k02 = 0.0
+        k11 = at
+        k12 = 0.0
+        k22 = at
+        for j in range(3):
+            wj = w[i - 1 + j]
+            if wj == 0.0:
+                continue
+            J = jm[j]
+            k00 += wj * (J[0, 0] * J[0, 0] + J[0, 1] * J[0, 1] + J[0, 2] * J[0, 2])
+            k01 += wj * (J[0, 0] * J[1, 0] + J[0, 1] * J[1, 1] + J[0, 2] * J[1, 2])
+            k02 += wj * (J[0, 0] * J[2, 0] + J[0, 1] * J[2, 1] + J[0, 2] * J[2, 2])
+            k11 += wj * (J[1, 0] * J[1, 0] + J[1, 1] * J[1, 1] + J[1, 2] * J[1, 2])
+            k12 += wj * (J[1, 0] * J[2, 0] + J[1, 1] * J[2, 1] + J[1, 2] * J[2, 2])
+            k22 += wj * (J[2, 0] * J[2, 0] + J[2, 1] * J[2, 1] + J[2, 2] * J[2, 2])
+        r0 = -cx - at * lam[i, 0]
+        r1 = -cy - at * lam[i, 1]
+        r2 = -cz - at * lam[i, 2]
+        # Cramer's rule on the symmetric system (skipped where it is singular)
+        c00 = k11 * k22 - k12 * k12
+        c01 = k02 * k12 - k01 * k22
+        c02 = k01 * k12 - k02 * k11
+        det = k00 * c00 + k01 * c01 + k02 * c02
+        tr = k00 + k11 + k22
+        if not (abs(det) > 1e-12 * tr * tr * tr) or tr <= 0.0:
+            continue
+        c11 = k00 * k22 - k02 * k02
+        c12 = k01 * k02 - k00 * k12
+        c22 = k00 * k11 - k01 * k01
+        d0 = (c00 * r0 + c01 * r1 + c02 * r2) / det
+        d1 = (c01 * r0 + c11 * r1 + c12 * r2) / det
+        d2 = (c02 * r0 + c12 * r1 + c22 * r2) / det
+        lam[i, 0] += d0
+        lam[i, 1] += d1
+        lam[i, 2] += d2
+        # x_j += w_j J_j^T dlambda
+        for j in range(3):
+            wj = w[i - 1 + j]
+            if wj == 0.0:
+                continue
+            J = jm[j]
+            p = i - 1 + j
+            x[p, 0] += wj * (J[0, 0] * d0 + J[1, 0] * d1 + J[2, 0] * d2)
+            x[p, 1] += wj * (J[0, 1] * d0 + J[1, 1] * d1 + J[2, 1] * d2)
+            x[p, 2] += wj * (J[0, 2] * d0 + J[1, 2] * d1 + J[2, 2] * d2)
+        # the parent's frame follows its (moved) segment before the next constraint
+        # (done at the top of the next pass of the loop)
+
+
+@njit(cache=True, nogil=True)
+def simulate_part(
+    start,
+    stop,
+    worker,
+    rest,
+    offsets,
+    root_pos,
+    root_rot,
+    fparams,
+    iparams,
+    density_area,
+    gravity,
+    wind_vel,
+    wind_turb,
+    col_kind,
+    col_prm,
+    col_tris,
+    mesh_pts,
+    mesh_tris,
+    out_points,
+    out_vel,
+    evals,
+    max_pen,
+):
+    """Serial part of :func:`simulate_kernel` over the strands ``start:stop``."""
+    F = root_pos.shape[0]
+    K = col_kind.shape[0]
+    dt = fparams[F_DT]
+    damp = fparams[F_DAMP]
+    alpha_s = fparams[F_STRETCH] / (dt * dt)
+    bend_scale = fparams[F_BEND]
+    shape = fparams[F_SHAPE]
+    mu = fparams[F_FRICTION]
+    margin = fparams[F_MARGIN]
+    inv_u = fparams[F_INV_U]
+    fps = fparams[F_FPS]
+    drag = fparams[F_DRAG]
+    n_sub = iparams[I_SUB]
+    n_iter = iparams[I_ITER]
+    clamp = iparams[I_CLAMP] != 0
+    has_g = iparams[I_GRAVITY] != 0
+    has_w = iparams[I_WIND] != 0
+    seed = iparams[I_SEED]
+    gx, gy, gz = gravity[0], gravity[1], gravity[2]
+    cur = np.zeros((max(K, 1), PRM))
+    prv = np.zeros((max(K, 1), PRM))
+    rot = np.empty((3, 3))
+    jm = np.empty((3, 3, 3))
+    frame0 = np.empty((3, 3))
+    for s in range(start, stop):
+        a = offsets[s]
+        n = offsets[s + 1] - a
+        # rest data
+        rest_len = np.empty(n)
+        mass = np.empty(n)
+        shat = np.empty((n, 3))
+        strand_rest(rest, a, n, density_area, rest_len, mass, shat, frame0)
+        rel = np.empty((n, 3))
+        for i in range(n):
+            for c in range(3):
+                rel[i, c] = rest[a + i, c] - rest[a, c]
+        abend_t = np.full(n, -1.0)
+        if bend_scale >= 0.0:
+            for i in range(1, n - 1):
+                if rest_len[i - 1] > TINY and rest_len[i] > TINY:
+                    dvor = 0.5 * (rest_len[i - 1] + rest_len[i])
+                    abend_t[i] = bend_scale * rest_len[i] * rest_len[i] * dvor / (dt * dt)
+        n_fixed = 2 if clamp else 1
+        w = np.empty(n)
+        for i in range(n):
+            w[i] = 0.0 if i < n_fixed else 1.0 / mass[i]
+        x = np.empty((n, 3))
+        xp = np.empty((n, 3))
+        v = np.zeros((n, 3))
+        lam_s = np.zeros(n)
+        lam_b = np.zeros((n, 3))
+        diag = np.empty(n)
+        upper = np.zeros(n)
+        rhs = np.empty(n)
+        cp = np.empty(n)
+        dirs = np.empty((n, 3))
+        pen = np.zeros(n)
+        contact = np.full(n, -1)
+        cnorm = np.zeros((n, 3))
+        caux = np.zeros(n)
+        ctri = np.full(n, -1)
+        cbary = np.zeros((n, 3))
+        ph0 = gust_phase(seed, s, 0)
+        ph1 = gust_phase(seed, s, 1)
+        ph2 = gust_phase(seed, s, 2)
+        # frame 0: the rest pose carried by the root
+        for i in range(n):
+            for c in range(3):
+                x[i, c] = root_pos[0, s, c] + (
+                    root_rot[0, s, c, 0] * rel[i, 0]
+                    + root_rot[0, s, c, 1] * rel[i, 1]
+                    + root_rot[0, s, c, 2] * rel[i, 2]
+                )
+                out_points[0, a + i, c] = x[i, c] * inv_u
+                out_vel[0, a + i, c] = 0.0
+        pmax = 0.0
+        for f in range(1, F):
+            for sub in range(n_sub):
+                sf = (sub + 1.0) / n_sub
+                sp = sub / n_sub
+                t_now = (f - 1 + sf) / fps
+                lerp_rotation(root_rot[f - 1, s], root_rot[f, s], sf, rot)
+                if K > 0:
+                    collider_prm(col_prm, f - 1, f, sf, cur)
+                    collider_prm(col_prm, f - 1, f, sp, prv)
+                for i in range(n):
+                    for c in range(3):
+                        xp[i, c] = x[i, c]
+                # kinematic points
+                for i in range(n_fixed):
+                    for c in range(3):
+                        r0 = (1.0 - sf) * root_pos[f - 1, s, c] + sf * root_pos[f, s, c]
+                        x[i, c] = r0 + (rot[c, 0] * rel[i, 0] + rot[c, 1] * rel[i, 1] + rot[c, 2] * rel[i, 2])
+                # prediction of the free points
+                if has_w:
+                    turb = (1.0 - sf) * wind_turb[f - 1] + sf * wind_turb[f]
+                    gst = 1.0 + turb * gust(t_now, ph0, ph1, ph2)
+                    wvx = ((1.0 - sf) * wind_vel[f - 1, 0] + sf * wind_vel[f, 0]) * gst
+                    wvy = ((1.0 - sf) * wind_vel[f - 1, 1] + sf * wind_vel[f, 1]) * gst
+                    wvz = ((1.0 - sf) * wind_vel[f - 1, 2] + sf * wind_vel[f, 2]) * gst
+                for i in range(n_fixed, n):
+                    ax, ay, az = 0.0, 0.0, 0.0
+                    if has_g:
+                        ax += gx
+                        ay += gy
+                        az += gz
+                        evals[s, E_GRAVITY] += 1
+                    if has_w:
+                        # drag on the relative wind normal to the strand
+                        tx, ty, tz, _ = unit_or(
+                            xp[i, 0] - xp[i - 1, 0],
+                            xp[i, 1] - xp[i - 1, 1],
+                            xp[i, 2] - xp[i - 1, 2],
+                            0.0,
+                            0.0,
+                            0.0,
+                        )
+                        rx, ry, rz = wvx - v[i, 0], wvy - v[i, 1], wvz - v[i, 2]
+                        d = rx * tx + ry * ty + rz * tz
+                        ax += drag * (rx - d * tx)
+                        ay += drag * (ry - d * ty)
+                        az += drag * (rz - d * tz)
+                        evals[s, E_WIND] += 1
+                    v[i, 0] = (v[i, 0] + dt * ax) * damp
+                    v[i, 1] = (v[i, 1] + dt * ay) * damp
+                    v[i, 2] = (v[i, 2] + dt * az) * damp
+                    x[i, 0] += dt * v[i, 0]
+                    x[i, 1] += dt * v[i, 1]
+                    x[i, 2] += dt * v[i, 2]
+                # global shape: a pull toward the rest pose carried by the root frame
+                if shape > 0.0:
+                    for i in range(n_fixed, n):
+                        for c in range(3):
+                            r0 = (1.0 - sf) * root_pos[f - 1, s, c] + sf * root_pos[f, s, c]
+                            tgt = r0 + (rot[c, 0] * rel[i, 0] + rot[c, 1] * rel[i, 1] + rot[c, 2] * rel[i, 2])
+                            x[i, c] += shape * (tgt - x[i, c])
+                # the frame of segment 0 (rest frame carried by the root)
+                t0x = rot[0, 0] * frame0[0, 0] + rot[0, 1] * frame0[0, 1] + rot[0, 2] * frame0[0, 2]
+                t0y = rot[1, 0] * frame0[0, 0] + rot[1, 1] * frame0[0, 1] + rot[1, 2] * frame0[0, 2]
+                t0z = rot[2, 0] * frame0[0, 0] + rot[2, 1] * frame0[0, 1] + rot[2, 2] * frame0[0, 2]
+                n0x = rot[0, 0] * frame0[1, 0] + rot[0, 1] * frame0[1, 1] + rot[0, 2] * frame0[1, 2]
+                n0y = rot[1, 0] * frame0[1, 0] + rot[1, 1] * frame0[1, 1] + rot[1, 2] * frame0[1, 2]
+                n0z = rot[2, 0] * frame0[1, 0] + rot[2, 1] * frame0[1, 1] + rot[2, 2] * frame0[1, 2]
+                for i in range(n - 1):
+                    lam_s[i] = 0.0
+                for i in range(n):
+                    lam_b[i, 0] = 0.0
+                    lam_b[i, 1] = 0.0
+                    lam_b[i, 2] = 0.0
+                    pen[i] = 0.0
+                    contact[i] = -1
+                for _ in range(n_iter):
+                    solve_stretch(
+                        x, w, rest_len, lam_s, alpha_s, n, diag, upper, rhs, cp, dirs, t0x, t0y, t0z
+                    )
+                    if bend_scale >= 0.0:
+                        # segment 0's frame carried onto its current direction (a pinned root lets it turn)
+                        ux, uy, uz, _ = unit_or(
+                            x[1, 0] - x[0, 0], x[1, 1] - x[0, 1], x[1, 2] - x[0, 2], t0x, t0y, t0z
+                        )
+                        mx, my, mz = transport(t0x, t0y, t0z, n0x, n0y, n0z, ux, uy, uz)
+                        solve_bend(x, w, rest_len, shat, abend_t, lam_b, n, ux, uy, uz, mx, my, mz, jm)
+                    # collisions: project the free points out of every declared collider
+                    for k in range(K):
+                        kind = col_kind[k]
+                        for i in range(n_fixed, n):
+                            d, nx, ny, nz, aux, tri, wa, wb, wc = contact_distance(
+                                kind,
+                                k,
+                                cur,
+                                mesh_pts,
+                                mesh_tris,
+                                col_tris,
+                                f - 1,
+                                f,
+                                sf,
+                                x[i, 0],
+                                x[i, 1],
+                                x[i, 2],
+                            )
+                            evals[s, E_COLLIDE] += 1
+                            if d < margin:
+                                depth = margin - d
+                                x[i, 0] += depth * nx
+                                x[i, 1] += depth * ny
+                                x[i, 2] += depth * nz
+                                pen[i] += depth
+                                contact[i] = k
+                                cnorm[i, 0], cnorm[i, 1], cnorm[i, 2] = nx, ny, nz
+                                caux[i] = aux
+                                ctri[i] = tri
+                                cbary[i, 0], cbary[i, 1], cbary[i, 2] = wa, wb, wc
+                # friction against the collider's own motion, then a last projection
+                if K > 0:
+                    for i in range(n_fixed, n):
+                        k = contact[i]
+                        if k < 0:
+                            continue
+                        mx, my, mz = collider_motion(
+                            col_kind[k],
+                            k,
+                            cur,
+                            prv,
+                            mesh_pts,
+                            mesh_tris,
+                            f - 1,
+                            f,
+                            sf,
+                            sp,
+                            x[i, 0],
+                            x[i, 1],
+                            x[i, 2],
+                            caux[i],
+                            ctri[i],
+                            cbary[i, 0],
+                            cbary[i, 1],
+                            cbary[i, 2],
+                        )
+                        rx = (x[i, 0] - xp[i, 0]) - mx
+                        ry = (x[i, 1] - xp[i, 1]) - my
+                        rz = (x[i, 2] - xp[i, 2]) - mz
+                        nx, ny, nz = cnorm[i, 0], cnorm[i, 1], cnorm[i, 2]
+                        d = rx * nx + ry * ny + rz * nz
+                        rx -= d * nx
+                        ry -= d * ny
+                        rz -= d * nz
+                        lt = norm3(rx, ry, rz)
+                        lim = mu * pen[i]
+                        g = 1.0 if lt <= lim else (lim / lt if lt > TINY else 0.0)
+                        x[i, 0] -= g * rx
+                        x[i, 1] -= g * ry
+                        x[i, 2] -= g * rz
+                    for k in range(K):
+                        kind = col_kind[k]
+                        for i in range(n_fixed, n):
+                            d, nx, ny, nz, aux, tri, wa, wb, wc = contact_distance(
+                                kind,
+                                k,
+                                cur,
+                                mesh_pts,
+                                mesh_tris,
+                                col_tris,
+                                f - 1,
+                                f,
+                                sf,
+                                x[i, 0],
+                                x[i, 1],
+                                x[i, 2],
+                            )
+                            evals[s, E_COLLIDE] += 1
+                            if d < margin:
+                                x[i, 0] += (margin - d) * nx
+                                x[i, 1] += (margin - d) * ny
+                                x[i, 2] += (margin - d) * nz
+                # velocities from the positions
+                inv_dt = 1.0 / dt
+                for i in range(n):
+                    for c in range(3):
+                        v[i, c] = (x[i, c] - xp[i, c]) * inv_dt
+            # output frame f, and the deepest penetration left at it
+            for k in range(K):
+                kind = col_kind[k]
+                for i in range(n_fixed, n):
+                    d, nx, ny, nz, aux, tri, wa, wb, wc = contact_distance(
+                        kind, k, cur, mesh_pts, mesh_tris, col_tris, f - 1, f, 1.0, x[i, 0], x[i, 1], x[i, 2]
+                    )
+                    if margin - d > pmax:
+                        pmax = margin - d
+            for i in range(n):
+                for c in range(3):
+                    out_points[f, a + i, c] = x[i, c] * inv_u
+                    out_vel[f, a + i, c] = v[i, c] * inv_u
+        max_pen[s] = pmax * inv_u
+
+
+def simulate_kernel(
+    rest,
+    offsets,
+    root_pos,
+    root_rot,
+    fparams,
+    iparams,
+    density_area,
+    gravity,
+    wind_vel,
+    wind_turb,
+    col_kind,
+    col_prm,
+    col_tris,
+    mesh_pts,
+    mesh_tris,
+    out_points,
+    out_vel,
+    evals,
+    max_pen,
+):
+    """Step every strand through the output frames (parallel over strands).
+
+    rest (P, 3) metres; offsets (S + 1,) int64; root_pos (F, S, 3) metres; root_rot (F, S, 3, 3) column
+    vectors; fparams (NUM_F,), iparams (NUM_I,) (the ``F_*`` and ``I_*`` indices); density_area: kg per
+    metre of strand; gravity (3,) m/s^2; wind_vel (F, 3) m/s, wind_turb (F,); col_kind (K,) int64,
+    col_prm (F, K, PRM) metres, col_tris (K, 2) int64 triangle ranges of mesh colliders, mesh_pts
+    (F, V, 3) metres, mesh_tris (T, 3) int64. Outputs: out_points, out_vel (F, P, 3) stage units,
+    evals (S, NUM_E) int64 (zeroed by the caller), max_pen (S,) stage units."""
+    parallel_range(
+        simulate_part,
+        offsets.shape[0] - 1,
+        rest,
+        offsets,
+        root_pos,
+        root_rot,
+        fparams,
+        iparams,
+        density_area,
+        gravity,
+        wind_vel,
+        wind_turb,
+        col_kind,
+        col_prm,
+        col_tris,
+        mesh_pts,
+        mesh_tris,
+        out_points,
+        out_vel,
+        evals,
+        max_pen,
+    )
+
+
+@njit(cache=True, nogil=True)
+def carry_part(start, stop, worker, rest, offsets, root_pos, root_rot, fps, out_points, out_vel):
+    """Serial part of :func:`carry_kernel`."""
+    F = root_pos.shape[0]
+    for s in range(start, stop):
+        a = offsets[s]
+        b = offsets[s + 1]
+        for f in range(F):
+            for p in range(a, b):
+                rx = rest[p, 0] - rest[a, 0]
+                ry = rest[p, 1] - rest[a, 1]
+                rz = rest[p, 2] - rest[a, 2]
+                for c in range(3):
+                    out_points[f, p, c] = root_pos[f, s, c] + (
+                        root_rot[f, s, c, 0] * rx + root_rot[f, s, c, 1] * ry + root_rot[f, s, c, 2] * rz
+                    )
+                    out_vel[f, p, c] = (
+                        0.0 if f == 0 else (out_points[f, p, c] - out_points[f - 1, p, c]) * fps
+                    )
+
+
+def carry_kernel(rest, offsets, root_pos, root_rot, fps, out_points, out_vel):
+    """No dynamics declared: every strand is its rest pose carried by its root, root_pos + R (p - root),
+    at every output frame (stage units); velocities are the backward differences (0 at frame 0)."""
+    parallel_range(
+        carry_part, offsets.shape[0] - 1, rest, offsets, root_pos, root_rot, fps, out_points, out_vel
+    )
