@@ -445,6 +445,35 @@ def interpolate(
     return report
 
 
+def simulate(
+    path: str | os.PathLike,
+    output: str | os.PathLike,
+    guides: Sequence[str] = (),
+    scalp: Sequence[str] = (),
+    *,
+    frames: Sequence[float] | None = None,
+    recipe_path: str | os.PathLike | None = None,
+    overrides: dict | None = None,
+    stages: Stages | None = None,
+):
+    """Simulate the guides of ``path`` (a groom or a bake output) with the effects its scene declares
+    and write ``output``, a layer over it with time samples of the guides' points (``hairtool simulate``;
+    :func:`hairtool.simulate.simulate`, docs/simulate.md). ``frames``: evenly spaced time codes
+    (default: the stage's time range). Returns a report whose ``plan`` lists every effect and why."""
+    from hairtool.simulate import simulate as run
+
+    return run(
+        path,
+        output,
+        guides,
+        scalp,
+        frames=frames,
+        recipe_path=recipe_path,
+        overrides=overrides,
+        stages=stages,
+    )
+
+
 def _read_bake_file(file: str):
     """(bake, guide prims, scalp prims, hairtool's prim) of a bake output."""
     from hairtool.usd.bake_io import hairtool_prim_of, read_bake

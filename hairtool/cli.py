@@ -457,6 +457,72 @@ def interpolate(
 
 
 @main.command()
+@click.argument("groom", type=click.Path(dir_okay=False))
+@click.option(
+    "-o", "--output", required=True, type=click.Path(dir_okay=False), help="SIM.usda / .usdc / .usd"
+)
+@click.option(
+    "--frames",
+    metavar="FIRST-LAST",
+    help="Frames to simulate, evenly spaced (FIRST-LAST, FIRST-LASTxSTEP; default: the stage's time range).",
+)
+@click.option(
+    "--recipe",
+    "recipe_path",
+    type=click.Path(dir_okay=False),
+    help="Recipe TOML ([simulate]; defaults otherwise).",
+)
+@click.option(
+    "--set",
+    "settings",
+    multiple=True,
+    metavar="KEY=VALUE",
+    help="Override any recipe field, value in TOML syntax (e.g. --set simulate.damping=2.0).",
+)
+@_prims_options
+@_common
+def simulate(groom, output, frames, recipe_path, settings, guides, scalp, stages, as_json, quiet):
+    """Simulate the guides of GROOM.usd (or of a bake output) with the effects its scene declares,
+    and only those: gravity from a UsdPhysics.Scene, colliders from prims with UsdPhysics.CollisionAPI
+    (Sphere, Capsule, Cube, Plane, Mesh), wind from prims with HairtoolWindAPI; the strand material from
+    HairtoolStrandMaterialAPI on the guides over the recipe's [simulate] (docs/simulate.md).
+
+    Each guide root is bound to its scalp triangle at the first frame and follows the scalp's animation.
+    Writes OUTPUT, a layer over GROOM with time samples of the guides' points, velocities and extent;
+    `hairtool interpolate BAKED --guides OUTPUT --frames ...` takes it. --json lists the plan: every
+    effect found, used or left out, and why.
+    """
+    from hairtool import api, farm
+    from hairtool.recipe import parse_set_option
+
+    overrides = dict(parse_set_option(text) for text in settings)
+    report = api.simulate(
+        groom,
+        output,
+        guides,
+        scalp,
+        frames=farm.parse_frames(frames) if frames else None,
+        recipe_path=recipe_path,
+        overrides=overrides,
+        stages=stages,
+    )
+    _print_findings(report, quiet or as_json)
+    if not (quiet or as_json):
+        for entry in report.plan:
+            if entry["effect"] != "material":
+                mark = "ran    " if entry["used"] else "skipped"
+                _out.print(f"{mark} {entry['effect']} {entry['prim'] or ''}: {entry['why']}", markup=False)
+        c = report.counts
+        _out.print(
+            f"wrote {output}: {c['strands']} guides x {c['frames']} frames ({report.frames[0]:g}-"
+            f"{report.frames[-1]:g} at {report.fps:g} fps), effects: "
+            f"{', '.join(report.effects_used) or 'none'}, in {report.total_seconds:.2f} s",
+            markup=False,
+        )
+    return report, EXIT_OK
+
+
+@main.command()
 @click.argument("scene", type=click.Path(dir_okay=False))
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="IMAGE.png or IMAGE.exr")
 @click.option(

@@ -2,7 +2,8 @@
 
 One frozen dataclass per recipe section (:class:`Density`, :class:`Children`, :class:`Weights`,
 :class:`Interpolation`, :class:`Clumps`, :class:`Deviations`, :class:`Widths`, :class:`Output`,
-:class:`LodLevel` per ``[[lod]]`` table, :class:`Preview`) and :class:`Recipe` holding them all.
+:class:`LodLevel` per ``[[lod]]`` table, :class:`Preview`, :class:`Simulate`) and :class:`Recipe`
+holding them all.
 
 ``schemas/recipe.schema.json`` (JSON Schema draft 2020-12) is the single source of truth: it holds
 every key's type, bounds, default, units (``x-units``) and doc line. The dataclass defaults are read
@@ -309,6 +310,26 @@ class Preview:
     samples: int = _default("preview", "samples")  # n: n × n samples per pixel
 
 
+@_table_of("simulate")
+@dataclass(frozen=True)
+class Simulate:
+    """``[simulate]``: strand material and solver settings of ``hairtool simulate`` (docs/simulate.md),
+    the defaults of :class:`hairtool.sim.Material` (``radius`` here in millimetres, there in scene
+    units); a guides prim's ``HairtoolStrandMaterialAPI`` attributes, where authored, override them."""
+
+    radius: float = _default("simulate", "radius")  # millimetres (radius): the collision margin
+    density: float = _default("simulate", "density")  # kg/m^3
+    young_modulus: float = _default("simulate", "young_modulus")  # Pa
+    stretch_compliance: float = _default("simulate", "stretch_compliance")  # m/N; 0: inextensible
+    bend_compliance_scale: float = _default("simulate", "bend_compliance_scale")  # x physical
+    shape_stiffness: float = _default("simulate", "shape_stiffness")  # 0..1 per substep
+    damping: float = _default("simulate", "damping")  # 1/s
+    friction: float = _default("simulate", "friction")  # Coulomb coefficient
+    substeps: int = _default("simulate", "substeps")  # per output frame
+    iterations: int = _default("simulate", "iterations")  # per substep
+    clamp_root: bool = _default("simulate", "clamp_root")
+
+
 @_table_of()
 @dataclass(frozen=True)
 class Recipe:
@@ -324,6 +345,7 @@ class Recipe:
     output: Output = Output()
     lod: tuple[LodLevel, ...] = _default("lod")
     preview: Preview = Preview()
+    simulate: Simulate = Simulate()
 
 
 # ----------------------------------------------------------------------------------------------------

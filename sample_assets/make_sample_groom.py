@@ -10,6 +10,11 @@ Regenerate (from the repository root)::
     python sample_assets/make_sample_groom.py                     # sample_assets/sample_groom.usda
     python sample_assets/make_sample_groom.py -o out.usda --guides 500 --seed 3
     python sample_assets/make_sample_groom.py --animated sample_assets/sample_groom_anim.usda
+
+``--animated`` also gives the head turn a physics scene for ``hairtool simulate`` (docs/simulate.md):
+a ``UsdPhysics.Scene`` (gravity: USD's defaults, minus the up axis at 9.81 m/s^2 in centimetres), and
+two colliders with ``UsdPhysics.CollisionAPI`` that turn with the head (transform time samples about
+the neck axis): a sphere inside the head and a capsule for the neck (:func:`add_physics_scene`).
 """
 
 from __future__ import annotations
@@ -37,6 +42,46 @@ from hairtool.sample import (  # noqa: F401
 )
 
 DEFAULT_OUTPUT = Path(__file__).resolve().parent / "sample_groom.usda"
+#: The head collider: a sphere inside the head ellipsoid (its smallest radius is 8 cm, and the roots sit
+#: on it), centred on the head, cm.
+HEAD_COLLIDER_RADIUS = 7.9
+#: The neck collider: a capsule along Y below the head, radius and cylinder height (cm), centre height.
+NECK_RADIUS, NECK_HEIGHT, NECK_CENTER_Y = 5.0, 10.0, 147.0
+
+
+def add_physics_scene(path: str, frames: int = 240) -> list[str]:
+    """Add the head turn's physics scene to the animated sample at ``path`` (edited in place): a
+    ``UsdPhysics.Scene`` with USD's default gravity, and under ``/Groom/colliders`` (an Xform turning
+    with the head: translate to the neck axis, rotateY time-sampled at every frame, translate back) a
+    Sphere ``head`` and a Capsule ``neck``, both with ``UsdPhysics.CollisionAPI``. Returns the prims."""
+    import numpy as np
+    from pxr import Gf, Sdf, Usd, UsdGeom, UsdPhysics
+
+    from hairtool.sample import HEAD_CENTER, NECK_AXIS_XZ, head_turn_angle
+
+    layer = Sdf.Layer.FindOrOpen(str(path))
+    stage = Usd.Stage.Open(layer)
+    scene = UsdPhysics.Scene.Define(stage, "/Groom/physicsScene")  # gravity: the schema's defaults
+    turn = UsdGeom.Xform.Define(stage, "/Groom/colliders")
+    pivot = Gf.Vec3d(NECK_AXIS_XZ[0], 0.0, NECK_AXIS_XZ[1])
+    turn.AddTranslateOp(opSuffix="pivot").Set(pivot)
+    rotate = turn.AddRotateYOp()
+    turn.AddTranslateOp(opSuffix="pivot", isInverseOp=True)
+    for f in range(1, frames + 1):
+        rotate.Set(float(np.degrees(head_turn_angle(f, frames))), Usd.TimeCode(f))
+    head = UsdGeom.Sphere.Define(stage, "/Groom/colliders/head")
+    head.CreateRadiusAttr(HEAD_COLLIDER_RADIUS)
+    head.AddTranslateOp().Set(Gf.Vec3d(*HEAD_CENTER))
+    neck = UsdGeom.Capsule.Define(stage, "/Groom/colliders/neck")
+    neck.CreateAxisAttr(UsdGeom.Tokens.y)
+    neck.CreateRadiusAttr(NECK_RADIUS)
+    neck.CreateHeightAttr(NECK_HEIGHT)
+    neck.AddTranslateOp().Set(Gf.Vec3d(HEAD_CENTER[0], NECK_CENTER_Y, HEAD_CENTER[2]))
+    for collider in (head, neck):
+        UsdPhysics.CollisionAPI.Apply(collider.GetPrim())
+        UsdGeom.Imageable(collider).CreatePurposeAttr(UsdGeom.Tokens.guide)  # not drawn as geometry
+    layer.Save()
+    return [str(scene.GetPath()), str(head.GetPath()), str(neck.GetPath())]
 
 
 # --------------------------------------------------------------------------------------------
@@ -65,7 +110,8 @@ def main(argv: list[str] | None = None) -> None:
     )
     if args.animated:
         write_sample(args.animated, groom, frames=args.frames, fps=args.fps)
-        print(f"wrote {args.animated}: {args.frames} frames")
+        added = add_physics_scene(args.animated, frames=args.frames)
+        print(f"wrote {args.animated}: {args.frames} frames, physics scene {', '.join(added)}")
 
 
 if __name__ == "__main__":
