@@ -415,11 +415,12 @@ def gust_phase(seed, strand, j):
 
 
 @njit(cache=True, nogil=True)
-def strand_rest(rest, a, n, density_area, out_len, out_mass, out_shat, out_frame0):
+def strand_rest(rest, a, n, density_area, out_len, out_mass, out_ploc, out_frame0):
     """Rest data of one strand (points rest[a : a + n], metres): segment lengths (n - 1), point masses
-    (n) in kg (half of each adjacent segment's; floored so no mass is zero), each interior point's rest
-    child direction in the rest parent frame (out_shat[i], i = 1 .. n - 2) and the rest frame of
-    segment 0 (rows t, n, b)."""
+    (n) in kg (half of each adjacent segment's; floored so no mass is zero), for each interior point
+    i = 1 .. n - 2 two unit normals of its rest child direction expressed in the rest parent frame
+    (out_ploc[i, 0], out_ploc[i, 1]: (t, n, b) components) and the rest frame of segment 0 (rows t, n,
+    b)."""
     total = 0.0
     for k in range(n - 1):
         dx = rest[a + k + 1, 0] - rest[a + k, 0]
@@ -449,8 +450,10 @@ def strand_rest(rest, a, n, density_area, out_len, out_mass, out_shat, out_frame
     out_frame0[2, 0] = ty * nz - tz * ny
     out_frame0[2, 1] = tz * nx - tx * nz
     out_frame0[2, 2] = tx * ny - ty * nx
-    out_shat[0, 0], out_shat[0, 1], out_shat[0, 2] = 1.0, 0.0, 0.0
-    out_shat[n - 1, 0], out_shat[n - 1, 1], out_shat[n - 1, 2] = 1.0, 0.0, 0.0
+    for i in range(n):
+        for a2 in range(2):
+            for c in range(3):
+                out_ploc[i, a2, c] = 0.0
     for i in range(1, n - 1):
         k = i
         ux, uy, uz, _ = unit_or(
@@ -462,166 +465,179 @@ def strand_rest(rest, a, n, density_area, out_len, out_mass, out_shat, out_frame
             tz,
         )
         bx, by, bz = ty * nz - tz * ny, tz * nx - tx * nz, tx * ny - ty * nx
-        out_shat[i, 0] = ux * tx + uy * ty + uz * tz
-        out_shat[i, 1] = ux * nx + uy * ny + uz * nz
-        out_shat[i, 2] = ux * bx + uy * by + uz * bz
+        st = ux * tx + uy * ty + uz * tz
+        sn = ux * nx + uy * ny + uz * nz
+        sb = ux * bx + uy * by + uz * bz
+        p1t, p1n, p1b = perpendicular(st, sn, sb)
+        out_ploc[i, 0, 0], out_ploc[i, 0, 1], out_ploc[i, 0, 2] = p1t, p1n, p1b
+        out_ploc[i, 1, 0] = sn * p1b - sb * p1n
+        out_ploc[i, 1, 1] = sb * p1t - st * p1b
+        out_ploc[i, 1, 2] = st * p1n - sn * p1t
         # carry the rest frame onto segment i
         nx, ny, nz = transport(tx, ty, tz, nx, ny, nz, ux, uy, uz)
         tx, ty, tz = ux, uy, uz
 
 
-@njit(cache=True, nogil=True)
-def solve_stretch(x, w, rest_len, lam, alpha_t, n, diag, upper, rhs, cp, dirs, fx, fy, fz):
-    """One exact XPBD stretch solve of a chain: the tridiagonal (J W J^T + alpha~) dlambda = -C - alpha~
-    lambda over the n - 1 segments (Thomas algorithm), then x += W J^T dlambda. A zero-length segment
-    takes the previous segment's direction (the first: (fx, fy, fz)); a segment between two fixed points
-    is left alone."""
-    px, py, pz = fx, fy, fz
-    for k in range(n - 1):
-        dx = x[k + 1, 0] - x[k, 0]
-        dy = x[k + 1, 1] - x[k, 1]
-        dz = x[k + 1, 2] - x[k, 2]
-        ux, uy, uz, ln = unit_or(dx, dy, dz, px, py, pz)
-        dirs[k, 0], dirs[k, 1], dirs[k, 2] = ux, uy, uz
-        px, py, pz = ux, uy, uz
-        d = w[k] + w[k + 1]
-        if d > 0.0:
-            diag[k] = d + alpha_t
-            rhs[k] = -(ln - rest_len[k]) - alpha_t * lam[k]
-        else:
-            diag[k] = 1.0
-            rhs[k] = 0.0
-        if k > 0:
-            # coupling of segments k - 1 and k through their shared point k
-            upper[k - 1] = -w[k] * (dirs[k - 1, 0] * ux + dirs[k - 1, 1] * uy + dirs[k - 1, 2] * uz)
-    m = n - 1
-    # forward sweep (the matrix is symmetric: lower[k] = upper[k - 1])
-    piv = diag[0]
-    cp[0] = upper[0] / piv if m > 1 else 0.0
-    rhs[0] = rhs[0] / piv
-    for k in range(1, m):
-        piv = diag[k] - upper[k - 1] * cp[k - 1]
-        if piv < 1e-300:
-            piv = 1e-300
-        cp[k] = upper[k] / piv if k < m - 1 else 0.0
-        rhs[k] = (rhs[k] - upper[k - 1] * rhs[k - 1]) / piv
-    for k in range(m - 2, -1, -1):
-        rhs[k] -= cp[k] * rhs[k + 1]
-    # apply: dx_k = -w_k n_k dl_k, dx_k+1 = +w_k+1 n_k dl_k
-    for k in range(m):
-        dl = rhs[k]
-        lam[k] += dl
-        a = w[k] * dl
-        b = w[k + 1] * dl
-        x[k, 0] -= a * dirs[k, 0]
-        x[k, 1] -= a * dirs[k, 1]
-        x[k, 2] -= a * dirs[k, 2]
-        x[k + 1, 0] += b * dirs[k, 0]
-        x[k + 1, 1] += b * dirs[k, 1]
-        x[k + 1, 2] += b * dirs[k, 2]
+#: Scalar half-bandwidth of the chain's constraint system: rows 3k .. 3k + 2 (segment k's stretch and
+#: point k's two bending rows) touch points k - 1 .. k + 1, so rows of groups more than 2 apart share none.
+BAND = 8
 
 
 @njit(cache=True, nogil=True)
-def solve_bend(x, w, rest_len, shat, abend_t, lam, n, t0x, t0y, t0z, n0x, n0y, n0z, jm):
-    """One Gauss-Seidel sweep of the bending constraints, root to tip. (t0, n0): the frame of segment 0
-    (tangent, normal). abend_t[i] (alpha_i / dt^2) < 0 marks a constraint left out (degenerate rest).
-    lam (n, 3) the accumulated multipliers; jm (3, 3, 3) scratch for the three gradient blocks."""
+def chain_rows(x, w, n, rest_len, ploc, alpha_s_t, abend_t, lam, t0x, t0y, t0z, n0x, n0y, n0z, J, C, at):
+    """The chain's constraints at the current positions x (n, 3): for every segment k (0 .. n - 2) the
+    rows 3k (stretch: |x_k+1 - x_k| - L_k) and 3k + 1, 3k + 2 (bending at point k: L_k q_a . t_k, with
+    q_a = F_k-1 ploc[k, a] the rest child direction's two normals in the parent segment's current frame
+    F_k-1; absent for k = 0 and where abend_t[k] < 0). J (N, 9): each row's gradient with respect to
+    points k - 1, k, k + 1; C (N,) the values; at (N,) the compliances / dt^2, -1 for an absent row.
+    (t0, n0): segment 0's frame (carried by the root) before it is turned onto segment 0's direction."""
     ftx, fty, ftz = t0x, t0y, t0z
     fnx, fny, fnz = n0x, n0y, n0z
-    for i in range(1, n - 1):
-        # the parent segment's frame, carried onto its current direction
-        e0x = x[i, 0] - x[i - 1, 0]
-        e0y = x[i, 1] - x[i - 1, 1]
-        e0z = x[i, 2] - x[i - 1, 2]
-        ux, uy, uz, l0 = unit_or(e0x, e0y, e0z, ftx, fty, ftz)
-        fnx, fny, fnz = transport(ftx, fty, ftz, fnx, fny, fnz, ux, uy, uz)
-        ftx, fty, ftz = ux, uy, uz
-        at = abend_t[i]
-        if at < 0.0 or l0 <= TINY:
+    l0 = 0.0
+    for k in range(n - 1):
+        r = 3 * k
+        ex = x[k + 1, 0] - x[k, 0]
+        ey = x[k + 1, 1] - x[k, 1]
+        ez = x[k + 1, 2] - x[k, 2]
+        t1x, t1y, t1z, l1 = unit_or(ex, ey, ez, ftx, fty, ftz)
+        # stretch row of segment k
+        for j in range(9):
+            J[r, j] = 0.0
+        J[r, 3], J[r, 4], J[r, 5] = -t1x, -t1y, -t1z
+        J[r, 6], J[r, 7], J[r, 8] = t1x, t1y, t1z
+        C[r] = l1 - rest_len[k]
+        at[r] = alpha_s_t if w[k] + w[k + 1] > 0.0 else -1.0
+        # bending rows of point k (the parent frame is segment k - 1's)
+        for a in range(2):
+            ra = r + 1 + a
+            for j in range(9):
+                J[ra, j] = 0.0
+            C[ra] = 0.0
+            at[ra] = -1.0
+        if k >= 1 and abend_t[k] >= 0.0 and l0 > TINY and l1 > TINY:
+            fbx = fty * fnz - ftz * fny
+            fby = ftz * fnx - ftx * fnz
+            fbz = ftx * fny - fty * fnx
+            c = ftx * t1x + fty * t1y + ftz * t1z
+            L = rest_len[k]
+            for a in range(2):
+                ra = r + 1 + a
+                pt, pn, pb = ploc[k, a, 0], ploc[k, a, 1], ploc[k, a, 2]
+                wx = pn * fnx + pb * fbx
+                wy = pn * fny + pb * fby
+                wz = pn * fnz + pb * fbz
+                qx = pt * ftx + wx
+                qy = pt * fty + wy
+                qz = pt * ftz + wz
+                qt = qx * t1x + qy * t1y + qz * t1z
+                C[ra] = L * qt
+                # d/dx_k+1: (L / l1) (I - t1 t1^T) q
+                g = L / l1
+                gx, gy, gz = g * (qx - qt * t1x), g * (qy - qt * t1y), g * (qz - qt * t1z)
+                # d/de_k-1 through the frame: (L / l0) (pt (I - t0 t0^T) t1 - (t0 . t1) w)
+                h = L / l0
+                hx = h * (pt * (t1x - c * ftx) - c * wx)
+                hy = h * (pt * (t1y - c * fty) - c * wy)
+                hz = h * (pt * (t1z - c * ftz) - c * wz)
+                J[ra, 0], J[ra, 1], J[ra, 2] = -hx, -hy, -hz
+                J[ra, 3], J[ra, 4], J[ra, 5] = hx - gx, hy - gy, hz - gz
+                J[ra, 6], J[ra, 7], J[ra, 8] = gx, gy, gz
+                at[ra] = abend_t[k]
+        # segment k's frame: the parent's carried onto t1
+        fnx, fny, fnz = transport(ftx, fty, ftz, fnx, fny, fnz, t1x, t1y, t1z)
+        ftx, fty, ftz = t1x, t1y, t1z
+        l0 = l1
+
+
+@njit(cache=True, nogil=True)
+def chain_solve(x, w, n, J, C, at, lam, band, rhs):
+    """One XPBD iteration over all of a chain's constraints at once: the banded SPD system
+    (J W J^T + alpha~) dlambda = -C - alpha~ lambda (half-bandwidth BAND, Cholesky in band storage:
+    band[r, d] = A[r, r + d]), then lambda += dlambda and x += W J^T dlambda. Absent rows (at < 0) and
+    rows whose points are all fixed are identity rows with a zero right-hand side. A pivot that rounding
+    makes non-positive is floored at 1e-12 of its diagonal (a singular configuration stays finite)."""
+    N = 3 * (n - 1)
+    # assembly
+    for r in range(N):
+        kr = r // 3
+        for d in range(BAND + 1):
+            band[r, d] = 0.0
+        if at[r] < 0.0:
+            band[r, 0] = 1.0
+            rhs[r] = 0.0
             continue
-        e1x = x[i + 1, 0] - x[i, 0]
-        e1y = x[i + 1, 1] - x[i, 1]
-        e1z = x[i + 1, 2] - x[i, 2]
-        t1x, t1y, t1z, l1 = unit_or(e1x, e1y, e1z, 0.0, 0.0, 0.0)
-        if l1 <= TINY:
-            continue
-        fbx = fty * fnz - ftz * fny
-        fby = ftz * fnx - ftx * fnz
-        fbz = ftx * fny - fty * fnx
-        st, sn, sb = shat[i, 0], shat[i, 1], shat[i, 2]
-        wx = sn * fnx + sb * fbx
-        wy = sn * fny + sb * fby
-        wz = sn * fnz + sb * fbz
-        L = rest_len[i]
-        # C = L (t1 - (st t0 + w))
-        cx = L * (t1x - (st * ftx + wx))
-        cy = L * (t1y - (st * fty + wy))
-        cz = L * (t1z - (st * ftz + wz))
-        t1 = (t1x, t1y, t1z)
-        tt = (ftx, fty, ftz)
-        ww = (wx, wy, wz)
-        a1 = L / l1
-        a0 = L / l0
-        # blocks: jm[0] = dC/dx_{i-1} = -G, jm[1] = dC/dx_i = G - A, jm[2] = dC/dx_{i+1} = A, with
-        # A = (L / l1)(I - t1 t1^T), G = -(L / l0)(st (I - t0 t0^T) - t0 w^T)
-        for r in range(3):
-            for c in range(3):
-                ident = 1.0 if r == c else 0.0
-                A = a1 * (ident - t1[r] * t1[c])
-                G = -a0 * (st * (ident - tt[r] * tt[c]) - tt[r] * ww[c])
-                jm[0, r, c] = -G
-                jm[1, r, c] = G - A
-                jm[2, r, c] = A
-        # K = sum_j w_j J_j J_j^T + alpha~ I (symmetric 3x3)
-        k00 = at
-        k01 = 0.0
-        k02 = 0.0
-        k11 = at
-        k12 = 0.0
-        k22 = at
-        for j in range(3):
-            wj = w[i - 1 + j]
-            if wj == 0.0:
+        for d in range(BAND + 1):
+            r2 = r + d
+            if r2 >= N:
+                break
+            if at[r2] < 0.0:
                 continue
-            J = jm[j]
-            k00 += wj * (J[0, 0] * J[0, 0] + J[0, 1] * J[0, 1] + J[0, 2] * J[0, 2])
-            k01 += wj * (J[0, 0] * J[1, 0] + J[0, 1] * J[1, 1] + J[0, 2] * J[1, 2])
-            k02 += wj * (J[0, 0] * J[2, 0] + J[0, 1] * J[2, 1] + J[0, 2] * J[2, 2])
-            k11 += wj * (J[1, 0] * J[1, 0] + J[1, 1] * J[1, 1] + J[1, 2] * J[1, 2])
-            k12 += wj * (J[1, 0] * J[2, 0] + J[1, 1] * J[2, 1] + J[1, 2] * J[2, 2])
-            k22 += wj * (J[2, 0] * J[2, 0] + J[2, 1] * J[2, 1] + J[2, 2] * J[2, 2])
-        r0 = -cx - at * lam[i, 0]
-        r1 = -cy - at * lam[i, 1]
-        r2 = -cz - at * lam[i, 2]
-        # Cramer's rule on the symmetric system (skipped where it is singular)
-        c00 = k11 * k22 - k12 * k12
-        c01 = k02 * k12 - k01 * k22
-        c02 = k01 * k12 - k02 * k11
-        det = k00 * c00 + k01 * c01 + k02 * c02
-        tr = k00 + k11 + k22
-        if not (abs(det) > 1e-12 * tr * tr * tr) or tr <= 0.0:
+            k2 = r2 // 3
+            acc = 0.0
+            for v in range(max(k2 - 1, 0), kr + 2):
+                wv = w[v]
+                if wv == 0.0:
+                    continue
+                s1 = 3 * (v - kr + 1)
+                s2 = 3 * (v - k2 + 1)
+                acc += wv * (
+                    J[r, s1] * J[r2, s2] + J[r, s1 + 1] * J[r2, s2 + 1] + J[r, s1 + 2] * J[r2, s2 + 2]
+                )
+            band[r, d] = acc
+        if not (band[r, 0] > 1e-300):
+            # every point of the row is fixed: nothing to solve
+            for d in range(BAND + 1):
+                band[r, d] = 0.0
+            band[r, 0] = 1.0
+            rhs[r] = 0.0
+            at[r] = -1.0
             continue
-        c11 = k00 * k22 - k02 * k02
-        c12 = k01 * k02 - k00 * k12
-        c22 = k00 * k11 - k01 * k01
-        d0 = (c00 * r0 + c01 * r1 + c02 * r2) / det
-        d1 = (c01 * r0 + c11 * r1 + c12 * r2) / det
-        d2 = (c02 * r0 + c12 * r1 + c22 * r2) / det
-        lam[i, 0] += d0
-        lam[i, 1] += d1
-        lam[i, 2] += d2
-        # x_j += w_j J_j^T dlambda
-        for j in range(3):
-            wj = w[i - 1 + j]
-            if wj == 0.0:
+        band[r, 0] += at[r]
+        rhs[r] = -C[r] - at[r] * lam[r]
+    # rows after an identity row must not couple to it (its column was zeroed by at < 0 above);
+    # a row made identity late (all points fixed) had zero products anyway
+    # banded Cholesky A = U^T U
+    for j in range(N):
+        d0 = band[j, 0]
+        s = d0
+        for k in range(max(0, j - BAND), j):
+            u = band[k, j - k]
+            s -= u * u
+        if not (s > 1e-12 * d0):
+            s = 1e-12 * d0 if d0 > 0.0 else 1.0
+        ujj = math.sqrt(s)
+        band[j, 0] = ujj
+        for i in range(j + 1, min(N, j + BAND + 1)):
+            t = band[j, i - j]
+            for k in range(max(0, i - BAND), j):
+                t -= band[k, j - k] * band[k, i - k]
+            band[j, i - j] = t / ujj
+    # U^T y = rhs, U z = y
+    for j in range(N):
+        t = rhs[j]
+        for k in range(max(0, j - BAND), j):
+            t -= band[k, j - k] * rhs[k]
+        rhs[j] = t / band[j, 0]
+    for j in range(N - 1, -1, -1):
+        t = rhs[j]
+        for i in range(j + 1, min(N, j + BAND + 1)):
+            t -= band[j, i - j] * rhs[i]
+        rhs[j] = t / band[j, 0]
+    # lambda += dlambda, x += W J^T dlambda
+    for r in range(N):
+        if at[r] < 0.0:
+            continue
+        dl = rhs[r]
+        lam[r] += dl
+        kr = r // 3
+        for slot in range(3):
+            v = kr - 1 + slot
+            if v < 0 or w[v] == 0.0:
                 continue
-            J = jm[j]
-            p = i - 1 + j
-            x[p, 0] += wj * (J[0, 0] * d0 + J[1, 0] * d1 + J[2, 0] * d2)
-            x[p, 1] += wj * (J[0, 1] * d0 + J[1, 1] * d1 + J[2, 1] * d2)
-            x[p, 2] += wj * (J[0, 2] * d0 + J[1, 2] * d1 + J[2, 2] * d2)
-        # the parent's frame follows its (moved) segment before the next constraint
-        # (done at the top of the next pass of the loop)
+            g = w[v] * dl
+            x[v, 0] += g * J[r, 3 * slot]
+            x[v, 1] += g * J[r, 3 * slot + 1]
+            x[v, 2] += g * J[r, 3 * slot + 2]
 
 
 @njit(cache=True, nogil=True)
@@ -672,7 +688,6 @@ def simulate_part(
     cur = np.zeros((max(K, 1), PRM))
     prv = np.zeros((max(K, 1), PRM))
     rot = np.empty((3, 3))
-    jm = np.empty((3, 3, 3))
     frame0 = np.empty((3, 3))
     for s in range(start, stop):
         a = offsets[s]
@@ -680,8 +695,8 @@ def simulate_part(
         # rest data
         rest_len = np.empty(n)
         mass = np.empty(n)
-        shat = np.empty((n, 3))
-        strand_rest(rest, a, n, density_area, rest_len, mass, shat, frame0)
+        ploc = np.empty((n, 2, 3))
+        strand_rest(rest, a, n, density_area, rest_len, mass, ploc, frame0)
         rel = np.empty((n, 3))
         for i in range(n):
             for c in range(3):
@@ -699,13 +714,13 @@ def simulate_part(
         x = np.empty((n, 3))
         xp = np.empty((n, 3))
         v = np.zeros((n, 3))
-        lam_s = np.zeros(n)
-        lam_b = np.zeros((n, 3))
-        diag = np.empty(n)
-        upper = np.zeros(n)
-        rhs = np.empty(n)
-        cp = np.empty(n)
-        dirs = np.empty((n, 3))
+        N = 3 * (n - 1)
+        lam = np.zeros(N)
+        Jr = np.zeros((N, 9))
+        Cr = np.zeros(N)
+        atr = np.zeros(N)
+        band = np.zeros((N, BAND + 1))
+        rhs = np.zeros(N)
         pen = np.zeros(n)
         contact = np.full(n, -1)
         cnorm = np.zeros((n, 3))
@@ -744,6 +759,7 @@ def simulate_part(
                         r0 = (1.0 - sf) * root_pos[f - 1, s, c] + sf * root_pos[f, s, c]
                         x[i, c] = r0 + (rot[c, 0] * rel[i, 0] + rot[c, 1] * rel[i, 1] + rot[c, 2] * rel[i, 2])
                 # prediction of the free points
+                wvx, wvy, wvz = 0.0, 0.0, 0.0
                 if has_w:
                     turb = (1.0 - sf) * wind_turb[f - 1] + sf * wind_turb[f]
                     gst = 1.0 + turb * gust(t_now, ph0, ph1, ph2)
@@ -793,25 +809,33 @@ def simulate_part(
                 n0x = rot[0, 0] * frame0[1, 0] + rot[0, 1] * frame0[1, 1] + rot[0, 2] * frame0[1, 2]
                 n0y = rot[1, 0] * frame0[1, 0] + rot[1, 1] * frame0[1, 1] + rot[1, 2] * frame0[1, 2]
                 n0z = rot[2, 0] * frame0[1, 0] + rot[2, 1] * frame0[1, 1] + rot[2, 2] * frame0[1, 2]
-                for i in range(n - 1):
-                    lam_s[i] = 0.0
+                for r in range(N):
+                    lam[r] = 0.0
                 for i in range(n):
-                    lam_b[i, 0] = 0.0
-                    lam_b[i, 1] = 0.0
-                    lam_b[i, 2] = 0.0
                     pen[i] = 0.0
                     contact[i] = -1
                 for _ in range(n_iter):
-                    solve_stretch(
-                        x, w, rest_len, lam_s, alpha_s, n, diag, upper, rhs, cp, dirs, t0x, t0y, t0z
+                    # stretch and bending of the whole strand, solved together (one Gauss-Newton step)
+                    chain_rows(
+                        x,
+                        w,
+                        n,
+                        rest_len,
+                        ploc,
+                        alpha_s,
+                        abend_t,
+                        lam,
+                        t0x,
+                        t0y,
+                        t0z,
+                        n0x,
+                        n0y,
+                        n0z,
+                        Jr,
+                        Cr,
+                        atr,
                     )
-                    if bend_scale >= 0.0:
-                        # segment 0's frame carried onto its current direction (a pinned root lets it turn)
-                        ux, uy, uz, _ = unit_or(
-                            x[1, 0] - x[0, 0], x[1, 1] - x[0, 1], x[1, 2] - x[0, 2], t0x, t0y, t0z
-                        )
-                        mx, my, mz = transport(t0x, t0y, t0z, n0x, n0y, n0z, ux, uy, uz)
-                        solve_bend(x, w, rest_len, shat, abend_t, lam_b, n, ux, uy, uz, mx, my, mz, jm)
+                    chain_solve(x, w, n, Jr, Cr, atr, lam, band, rhs)
                     # collisions: project the free points out of every declared collider
                     for k in range(K):
                         kind = col_kind[k]
