@@ -328,6 +328,7 @@ class Simulate:
     substeps: int = _default("simulate", "substeps")  # per output frame
     iterations: int = _default("simulate", "iterations")  # per substep
     clamp_root: bool = _default("simulate", "clamp_root")
+    rate: float = _default("simulate", "rate")  # substeps per second; 0: ``substeps`` per frame
 
 
 @_table_of()

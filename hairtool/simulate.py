@@ -300,7 +300,8 @@ def simulate(
 
     with stages.stage("bind", f"binding {len(counts)} roots to the scalp"):
         if groom.scalp is not None:
-            binding = bind_roots(groom.scalp, roots)
+            # bound on the float64 rest vertices, so frame 0 carries every root exactly onto itself
+            binding = bind_roots(dataclasses.replace(groom.scalp, vertices=vertices[0]), roots)
             root_points, root_frames, degenerate = root_motion(vertices, groom.scalp.triangles, binding)
             report.counts["degenerate_root_frames"] = degenerate
             report.counts["roots_off_scalp"] = int(np.sum(binding.distance > 0.01 * max(groom.size, 1e-30)))

@@ -48,6 +48,7 @@ MATERIAL_ATTRIBUTES = {
     "substeps": "hairtool:strand:substeps",
     "iterations": "hairtool:strand:iterations",
     "clamp_root": "hairtool:strand:clampRoot",
+    "rate": "hairtool:strand:rate",
 }
 
 
