@@ -13,20 +13,24 @@ it when it writes the output frames. One substep (``dt`` seconds, fixed in time)
 2. prediction of the free points: ``v += dt (g + wind drag)`` (each term only where the scene declares
    it), ``v *= exp(-damping dt)``, ``x += dt v``; optional global shape pull toward the rest pose carried
    by the root frame;
-3. ``iterations`` times: stretch, solved exactly for the whole strand (the XPBD system of a chain's
-   distance constraints, J W J^T + alpha~, is tridiagonal: Thomas algorithm), then bending, one vector
-   constraint per interior point solved in a root-to-tip Gauss-Seidel sweep, then collision projection
-   (margin = strand radius);
+3. ``iterations`` times: all of the strand's stretch and bending constraints solved together, one
+   XPBD Gauss-Newton step on the whole chain: the system (J W J^T + alpha~) dlambda = -C - alpha~ lambda
+   is banded for a chain (rows of segment k touch points k - 1 .. k + 1; half-bandwidth 8), so a banded
+   Cholesky solves it exactly in O(n) (the tridiagonal Thomas algorithm of the stretch rows alone,
+   extended by the bending rows). Stiffness then does not depend on the iteration count: one iteration
+   is already the linearized implicit step, more only remove the linearization error. Then collision
+   projection (margin = strand radius);
 4. Coulomb friction against each collider's own motion, a last projection, and ``v = (x - x_prev) / dt``.
 
-Bending (a discrete rod without a twist degree of freedom): for interior point i the constraint is the
-vector ``C_i = L_i (t_i - F_{i-1} s_i)``, t_i the unit direction of segment i, F_{i-1} the frame of the
-parent segment (parallel-transported from the root frame along the current strand) and s_i the rest
-direction of segment i in the rest parent frame. It is rotation-invariant (a turning head carries the
-frames) and its energy ``|C|^2 / (2 alpha_i)`` with ``alpha_i = L_i^2 D_i / EI`` (D_i the Voronoi length
-``(L_{i-1} + L_i) / 2``) is the rod's ``EI phi^2 / (2 D)`` for a small turning angle phi. Its gradient
-includes the rotation of F_{i-1} with the parent segment (the twist reference is held), so the
-reaction torque reaches the parent and the model is conservative for planar motion.
+Bending (a discrete rod without a twist degree of freedom): point i has two rows
+``C_a = L_i q_a . t_i``, t_i the unit direction of segment i and q_a (a = 1, 2) the two normals of the
+rest child direction, expressed in the frame F_{i-1} of the parent segment (parallel-transported from
+the root frame along the current strand). They vanish at the rest shape and are rotation-invariant (a
+turning head carries the frames); with ``alpha_i = L_i^2 D_i / EI`` (D_i the Voronoi length
+``(L_{i-1} + L_i) / 2``) their energy ``|C|^2 / (2 alpha_i)`` is the rod's ``EI phi^2 / (2 D)`` for a
+small turning angle phi, which gives the cantilever's q L^4 / (8 EI). The gradient includes the turn of
+F_{i-1} with the parent segment (the twist reference is held), so the reaction torque reaches the
+parent.
 """
 
 from __future__ import annotations
@@ -218,7 +222,8 @@ def analytic_distance(kind, prm, px, py, pz):
         dx = px - (prm[0] + u * ax)
         dy = py - (prm[1] + u * ay)
         dz = pz - (prm[2] + u * az)
-        fx, fy, fz = perpendicular(*unit_or(ax, ay, az, 0.0, 0.0, 1.0)[:3])
+        ux, uy, uz, _ = unit_or(ax, ay, az, 0.0, 0.0, 1.0)
+        fx, fy, fz = perpendicular(ux, uy, uz)
         nx, ny, nz, d = unit_or(dx, dy, dz, fx, fy, fz)
         return d - prm[6], nx, ny, nz, u
     if kind == PLANE:
@@ -404,14 +409,10 @@ def gust(t, phase0, phase1, phase2):
 
 @njit(cache=True, nogil=True)
 def gust_phase(seed, strand, j):
-    """A deterministic phase in [0, 2 pi) from the seed, the strand and the sine's index (splitmix64)."""
-    z = (seed * 0x9E3779B97F4A7C15 + strand * 0xBF58476D1CE4E5B9 + (j + 1) * 0x94D049BB133111EB) & (
-        0xFFFFFFFFFFFFFFFF
-    )
-    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & 0xFFFFFFFFFFFFFFFF
-    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & 0xFFFFFFFFFFFFFFFF
-    z = z ^ (z >> 31)
-    return (z >> 11) * (2.0 * math.pi / 9007199254740992.0)
+    """A deterministic phase in [0, 2 pi) from the seed, the strand and the sine's index (the fractional
+    part of a large multiple of a sine: a float64 hash, the same on every platform with IEEE sin)."""
+    h = math.sin(seed * 12.9898 + strand * 78.233 + (j + 1) * 37.719) * 43758.5453
+    return 2.0 * math.pi * (h - math.floor(h))
 
 
 @njit(cache=True, nogil=True)
