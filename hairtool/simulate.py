@@ -56,7 +56,13 @@ class SimulateReport(Report):
 
     @property
     def effects_used(self) -> list[str]:
-        return sorted({e["effect"] for e in self.plan if e.get("used") and e["effect"] != "material"})
+        return sorted(
+            {
+                e["effect"]
+                for e in self.plan
+                if e.get("used") and e["effect"] in ("gravity", "collider", "wind")
+            }
+        )
 
 
 def _plain(value):
