@@ -115,7 +115,8 @@ def simulate_strands(
     Material notes: ``stretch_compliance`` is per segment (m/N: a segment under tension T stretches by
     ``compliance * T``); bending compliance per interior point is ``bend_compliance_scale * L^2 D / EI``
     (L the child segment's rest length, D the Voronoi length, EI = E pi r^4 / 4, all in metres);
-    ``damping`` multiplies the free points' velocities by ``exp(-damping dt)`` every substep;
+    ``damping`` multiplies the free points' velocities by ``exp(-damping dt)`` every substep (before
+    the substep's forces are added, so damping never changes a static equilibrium);
     ``shape_stiffness`` pulls every free point that fraction of the way toward the rest pose carried by
     the root frame per substep; friction is Coulomb against each collider's own motion, limited by the
     depth resolved in the substep. Wind: per substep the wind velocity times ``1 + turbulence * gust``

@@ -126,17 +126,22 @@ def twin_chain_rows(x, w, rest_len, ploc, alpha_s_t, abend_t, t0, n0):
     return J, C, at
 
 
-def twin_chain_solve(x, w, J, C, at, lam):
+def twin_chain_solve(x, w, J, C, at, lam, rest_len):
     """Dense solve of (J W J^T + alpha~) dlambda = -C - alpha~ lambda over the rows that act."""
     W = np.repeat(w, 3)
     rows = np.flatnonzero(at >= 0)
     rows = rows[(J[rows] ** 2 * W).sum(axis=1) > 1e-300]
     A = (J[rows] * W) @ J[rows].T + np.diag(at[rows])
     dl = np.linalg.solve(A, -C[rows] - at[rows] * lam[rows])
+    dx = (W * (J[rows].T @ dl)).reshape(-1, 3)
+    # trust region: no segment turns by more than MAX_TURN in one iteration
+    turn = np.linalg.norm(np.diff(dx, axis=0), axis=1)
+    lim = ks.MAX_TURN * rest_len
+    over = (turn > lim) & (lim > 0)
+    scale = min(1.0, (lim[over] / turn[over]).min()) if over.any() else 1.0
     lam = lam.copy()
-    lam[rows] += dl
-    x = x + (W * (J[rows].T @ dl)).reshape(-1, 3)
-    return x, lam
+    lam[rows] += scale * dl
+    return x + scale * dx, lam
 
 
 def twin_distance(kind, prm, p):
@@ -270,7 +275,8 @@ def twin_simulate(rest, counts, root_points, root_frames, fps, material, effects
         abend = -np.ones(n)
         for i in range(1, n - 1):
             if rl[i - 1] > ks.TINY and rl[i] > ks.TINY:
-                abend[i] = bend_scale * rl[i] ** 2 * 0.5 * (rl[i - 1] + rl[i]) / dt**2
+                dvor = 0.5 * rl[i] if (material.clamp_root and i == 1) else 0.5 * (rl[i - 1] + rl[i])
+                abend[i] = bend_scale * rl[i] ** 2 * dvor / dt**2
         w = np.where(np.arange(n) < n_fixed, 0.0, 1.0 / mass)
         x = roots[0, s] + rel @ root_frames[0, s].T
         v = np.zeros_like(x)
@@ -282,7 +288,7 @@ def twin_simulate(rest, counts, root_points, root_frames, fps, material, effects
                 xp = x.copy()
                 root = (1 - sf) * roots[f - 1, s] + sf * roots[f, s]
                 x[:n_fixed] = root + rel[:n_fixed] @ rot.T
-                v[n_fixed:] = (v[n_fixed:] + dt * g) * damp
+                v[n_fixed:] = v[n_fixed:] * damp + dt * g
                 x[n_fixed:] += dt * v[n_fixed:]
                 if material.shape_stiffness > 0:
                     tgt = root + rel @ rot.T
@@ -296,7 +302,7 @@ def twin_simulate(rest, counts, root_points, root_frames, fps, material, effects
                     J, C, at = twin_chain_rows(
                         x, w, rl, ploc, material.stretch_compliance / dt**2, abend, t0, n0
                     )
-                    x, lam = twin_chain_solve(x, w, J, C, at, lam)
+                    x, lam = twin_chain_solve(x, w, J, C, at, lam, rl)
                     for k in range(len(kinds)):
                         for i in range(n_fixed, n):
                             d, nrm = distance(k, sf, f, x[i])
@@ -450,8 +456,10 @@ def test_chain_rows_and_solve_twins():
             dense[3 * (k - 1) + 3 : 3 * (k - 1) + 12] = J[r]
             np.testing.assert_allclose(dense[3:-3], Jd[r], atol=1e-12)
         x_k, lam_k = x.copy(), lam.copy()
-        ks.chain_solve(x_k, w, n, J, C, at.copy(), lam_k, np.zeros((N, ks.BAND + 1)), np.zeros(N))
-        x_t, lam_t = twin_chain_solve(x, w, Jd, Cd, atd, lam)
+        ks.chain_solve(
+            x_k, w, n, rl, J, C, at.copy(), lam_k, np.zeros((N, ks.BAND + 1)), np.zeros(N), np.zeros((n, 3))
+        )
+        x_t, lam_t = twin_chain_solve(x, w, Jd, Cd, atd, lam, rl)
         np.testing.assert_allclose(x_k, x_t, rtol=1e-9, atol=1e-12)
         np.testing.assert_allclose(lam_k, lam_t, rtol=1e-7, atol=1e-12)
 

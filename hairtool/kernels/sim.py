@@ -10,8 +10,8 @@ it when it writes the output frames. One substep (``dt`` seconds, fixed in time)
 
 1. kinematic points: the root (and with ``clamp`` the second point) at the substep's time, the root
    placement and rotation linearly interpolated within the output frame (the rotation re-orthonormalized);
-2. prediction of the free points: ``v += dt (g + wind drag)`` (each term only where the scene declares
-   it), ``v *= exp(-damping dt)``, ``x += dt v``; optional global shape pull toward the rest pose carried
+2. prediction of the free points: ``v = v exp(-damping dt) + dt (g + wind drag)`` (each term only where
+   the scene declares it), ``x += dt v``; optional global shape pull toward the rest pose carried
    by the root frame;
 3. ``iterations`` times: all of the strand's stretch and bending constraints solved together, one
    XPBD Gauss-Newton step on the whole chain: the system (J W J^T + alpha~) dlambda = -C - alpha~ lambda
@@ -483,6 +483,9 @@ def strand_rest(rest, a, n, density_area, out_len, out_mass, out_ploc, out_frame
 #: point k's two bending rows) touch points k - 1 .. k + 1, so rows of groups more than 2 apart share none.
 BAND = 8
 
+#: Largest turn (radians, as |dx_k+1 - dx_k| / L_k) of a segment in one iteration (the trust region).
+MAX_TURN = 0.5
+
 
 @njit(cache=True, nogil=True)
 def chain_rows(x, w, n, rest_len, ploc, alpha_s_t, abend_t, lam, t0x, t0y, t0z, n0x, n0y, n0z, J, C, at):
@@ -551,7 +554,7 @@ def chain_rows(x, w, n, rest_len, ploc, alpha_s_t, abend_t, lam, t0x, t0y, t0z, 
 
 
 @njit(cache=True, nogil=True)
-def chain_solve(x, w, n, J, C, at, lam, band, rhs):
+def chain_solve(x, w, n, rest_len, J, C, at, lam, band, rhs, dx):
     """One XPBD iteration over all of a chain's constraints at once: the banded SPD system
     (J W J^T + alpha~) dlambda = -C - alpha~ lambda (half-bandwidth BAND, Cholesky in band storage:
     band[r, d] = A[r, r + d]), then lambda += dlambda and x += W J^T dlambda. Absent rows (at < 0) and
@@ -624,21 +627,42 @@ def chain_solve(x, w, n, J, C, at, lam, band, rhs):
         for i in range(j + 1, min(N, j + BAND + 1)):
             t -= band[j, i - j] * rhs[i]
         rhs[j] = t / band[j, 0]
-    # lambda += dlambda, x += W J^T dlambda
+    # dx = W J^T dlambda
+    for v in range(n):
+        dx[v, 0] = 0.0
+        dx[v, 1] = 0.0
+        dx[v, 2] = 0.0
     for r in range(N):
         if at[r] < 0.0:
             continue
         dl = rhs[r]
-        lam[r] += dl
         kr = r // 3
         for slot in range(3):
             v = kr - 1 + slot
             if v < 0 or w[v] == 0.0:
                 continue
             g = w[v] * dl
-            x[v, 0] += g * J[r, 3 * slot]
-            x[v, 1] += g * J[r, 3 * slot + 1]
-            x[v, 2] += g * J[r, 3 * slot + 2]
+            dx[v, 0] += g * J[r, 3 * slot]
+            dx[v, 1] += g * J[r, 3 * slot + 1]
+            dx[v, 2] += g * J[r, 3 * slot + 2]
+    # trust region: no segment turns by more than MAX_TURN radians in one iteration (a linearized step
+    # of a large rotation lengthens the segments and overshoots); the step is scaled as a whole
+    scale = 1.0
+    for k in range(n - 1):
+        ddx = dx[k + 1, 0] - dx[k, 0]
+        ddy = dx[k + 1, 1] - dx[k, 1]
+        ddz = dx[k + 1, 2] - dx[k, 2]
+        move = math.sqrt(ddx * ddx + ddy * ddy + ddz * ddz)
+        lim = MAX_TURN * rest_len[k]
+        if move * scale > lim and lim > 0.0:
+            scale = lim / move
+    for r in range(N):
+        if at[r] >= 0.0:
+            lam[r] += scale * rhs[r]
+    for v in range(n):
+        x[v, 0] += scale * dx[v, 0]
+        x[v, 1] += scale * dx[v, 1]
+        x[v, 2] += scale * dx[v, 2]
 
 
 @njit(cache=True, nogil=True)
@@ -707,6 +731,9 @@ def simulate_part(
             for i in range(1, n - 1):
                 if rest_len[i - 1] > TINY and rest_len[i] > TINY:
                     dvor = 0.5 * (rest_len[i - 1] + rest_len[i])
+                    if clamp and i == 1:
+                        # the clamped first segment is rigid: point 1's Voronoi length is its free half
+                        dvor = 0.5 * rest_len[i]
                     abend_t[i] = bend_scale * rest_len[i] * rest_len[i] * dvor / (dt * dt)
         n_fixed = 2 if clamp else 1
         w = np.empty(n)
@@ -722,6 +749,7 @@ def simulate_part(
         atr = np.zeros(N)
         band = np.zeros((N, BAND + 1))
         rhs = np.zeros(N)
+        dxs = np.zeros((n, 3))
         pen = np.zeros(n)
         contact = np.full(n, -1)
         cnorm = np.zeros((n, 3))
@@ -790,9 +818,11 @@ def simulate_part(
                         ay += drag * (ry - d * ty)
                         az += drag * (rz - d * tz)
                         evals[s, E_WIND] += 1
-                    v[i, 0] = (v[i, 0] + dt * ax) * damp
-                    v[i, 1] = (v[i, 1] + dt * ay) * damp
-                    v[i, 2] = (v[i, 2] + dt * az) * damp
+                    # damping acts on the velocity carried over, not on this substep's forces (a
+                    # damped strand at rest then holds its static equilibrium exactly)
+                    v[i, 0] = v[i, 0] * damp + dt * ax
+                    v[i, 1] = v[i, 1] * damp + dt * ay
+                    v[i, 2] = v[i, 2] * damp + dt * az
                     x[i, 0] += dt * v[i, 0]
                     x[i, 1] += dt * v[i, 1]
                     x[i, 2] += dt * v[i, 2]
@@ -836,7 +866,7 @@ def simulate_part(
                         Cr,
                         atr,
                     )
-                    chain_solve(x, w, n, Jr, Cr, atr, lam, band, rhs)
+                    chain_solve(x, w, n, rest_len, Jr, Cr, atr, lam, band, rhs, dxs)
                     # collisions: project the free points out of every declared collider
                     for k in range(K):
                         kind = col_kind[k]
