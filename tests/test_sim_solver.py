@@ -126,10 +126,13 @@ def twin_chain_rows(x, w, rest_len, ploc, alpha_s_t, abend_t, t0, n0):
     return J, C, at
 
 
-def twin_chain_solve(x, w, J, C, at, lam, rest_len):
-    """Dense solve of (J W J^T + alpha~) dlambda = -C - alpha~ lambda over the rows that act."""
+def twin_chain_solve(x, w, J, C, at, lam, rest_len, family=None):
+    """Dense solve of (J W J^T + alpha~) dlambda = -C - alpha~ lambda over the rows that act (of one
+    family: 0 stretch rows, 1 bending rows, None all)."""
     W = np.repeat(w, 3)
     rows = np.flatnonzero(at >= 0)
+    if family is not None:
+        rows = rows[(rows % 3 == 0) == (family == 0)]
     rows = rows[(J[rows] ** 2 * W).sum(axis=1) > 1e-300]
     A = (J[rows] * W) @ J[rows].T + np.diag(at[rows])
     dl = np.linalg.solve(A, -C[rows] - at[rows] * lam[rows])
@@ -299,10 +302,12 @@ def twin_simulate(rest, counts, root_points, root_frames, fps, material, effects
                 contact = -np.ones(n, int)
                 cn = np.zeros((n, 3))
                 for _ in range(material.iterations):
-                    J, C, at = twin_chain_rows(
-                        x, w, rl, ploc, material.stretch_compliance / dt**2, abend, t0, n0
-                    )
-                    x, lam = twin_chain_solve(x, w, J, C, at, lam, rl)
+                    alpha_t = material.stretch_compliance / dt**2
+                    if n > 2:
+                        J, C, at = twin_chain_rows(x, w, rl, ploc, alpha_t, abend, t0, n0)
+                        x, lam = twin_chain_solve(x, w, J, C, at, lam, rl, family=1)
+                    J, C, at = twin_chain_rows(x, w, rl, ploc, alpha_t, abend, t0, n0)
+                    x, lam = twin_chain_solve(x, w, J, C, at, lam, rl, family=0)
                     for k in range(len(kinds)):
                         for i in range(n_fixed, n):
                             d, nrm = distance(k, sf, f, x[i])
@@ -455,13 +460,13 @@ def test_chain_rows_and_solve_twins():
             dense = np.zeros(3 * n + 6)
             dense[3 * (k - 1) + 3 : 3 * (k - 1) + 12] = J[r]
             np.testing.assert_allclose(dense[3:-3], Jd[r], atol=1e-12)
-        x_k, lam_k = x.copy(), lam.copy()
-        ks.chain_solve(
-            x_k, w, n, rl, J, C, at.copy(), lam_k, np.zeros((N, ks.BAND + 1)), np.zeros(N), np.zeros((n, 3))
-        )
-        x_t, lam_t = twin_chain_solve(x, w, Jd, Cd, atd, lam, rl)
-        np.testing.assert_allclose(x_k, x_t, rtol=1e-9, atol=1e-12)
-        np.testing.assert_allclose(lam_k, lam_t, rtol=1e-7, atol=1e-12)
+        for family, args in ((0, (n - 1, 1, 0, 0, 2)), (1, (n - 2, 2, 1, 1, 5))):
+            x_k, lam_k = x.copy(), lam.copy()
+            scratch = (np.zeros((N, ks.BAND + 1)), np.zeros(N), np.zeros((n, 3)))
+            ks.band_solve(x_k, w, n, rl, J, C, at.copy(), lam_k, *scratch, *args)
+            x_t, lam_t = twin_chain_solve(x, w, Jd, Cd, atd, lam, rl, family)
+            np.testing.assert_allclose(x_k, x_t, rtol=1e-9, atol=1e-12)
+            np.testing.assert_allclose(lam_k, lam_t, rtol=1e-7, atol=1e-12)
 
 
 def test_bending_gradient_matches_finite_differences():

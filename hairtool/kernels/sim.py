@@ -483,6 +483,9 @@ def strand_rest(rest, a, n, density_area, out_len, out_mass, out_ploc, out_frame
 #: point k's two bending rows) touch points k - 1 .. k + 1, so rows of groups more than 2 apart share none.
 BAND = 8
 
+#: fastmath flags that keep IEEE semantics for NaN/inf and comparisons (no 'nnan', 'ninf', 'afn').
+FASTMATH = {"contract", "arcp", "nsz"}
+
 #: Largest turn (radians, as |dx_k+1 - dx_k| / L_k) of a segment in one iteration (the trust region).
 MAX_TURN = 0.5
 
@@ -553,92 +556,97 @@ def chain_rows(x, w, n, rest_len, ploc, alpha_s_t, abend_t, lam, t0x, t0y, t0z, 
         l0 = l1
 
 
-@njit(cache=True, nogil=True)
-def chain_solve(x, w, n, rest_len, J, C, at, lam, band, rhs, dx):
-    """One XPBD iteration over all of a chain's constraints at once: the banded SPD system
-    (J W J^T + alpha~) dlambda = -C - alpha~ lambda (half-bandwidth BAND, Cholesky in band storage:
-    band[r, d] = A[r, r + d]), then lambda += dlambda and x += W J^T dlambda. Absent rows (at < 0) and
-    rows whose points are all fixed are identity rows with a zero right-hand side. A pivot that rounding
-    makes non-positive is floored at 1e-12 of its diagonal (a singular configuration stays finite)."""
-    N = 3 * (n - 1)
+@njit(cache=True, nogil=True, fastmath=FASTMATH)
+def band_solve(x, w, n, rest_len, J, C, at, lam, band, rhs, dx, ng, rpg, off, g0, bw):
+    """One XPBD iteration over a family of the chain's rows, all at once: rows ``3 k + off + a``
+    (a < rpg) of the groups k = g0 .. g0 + ng - 1 (stretch: rpg 1, off 0, g0 0; bending: rpg 2, off 1,
+    g0 1). Their system (J W J^T + alpha~) dlambda = -C - alpha~ lambda is banded (a row of group k
+    touches points k - 1 .. k + 1; half-bandwidth ``bw``: 2 for stretch, 5 for bending) and solved by
+    Cholesky in band storage (band[q, d] = A[q, q + d]); then lambda += dlambda, x += W J^T dlambda,
+    the step scaled so no segment turns by more than MAX_TURN (a trust region). Absent rows (at < 0)
+    and rows whose points are all fixed are identity rows with a zero right-hand side; a pivot that
+    rounding makes non-positive is floored at 1e-12 of its diagonal (a singular configuration stays
+    finite)."""
+    M = ng * rpg
     # assembly
-    for r in range(N):
-        kr = r // 3
-        for d in range(BAND + 1):
-            band[r, d] = 0.0
+    for q in range(M):
+        kq = g0 + q // rpg
+        r = 3 * kq + off + q % rpg
+        for d in range(bw + 1):
+            band[q, d] = 0.0
         if at[r] < 0.0:
-            band[r, 0] = 1.0
-            rhs[r] = 0.0
+            band[q, 0] = 1.0
+            rhs[q] = 0.0
             continue
-        for d in range(BAND + 1):
-            r2 = r + d
-            if r2 >= N:
+        for d in range(bw + 1):
+            q2 = q + d
+            if q2 >= M:
                 break
+            k2 = g0 + q2 // rpg
+            r2 = 3 * k2 + off + q2 % rpg
             if at[r2] < 0.0:
                 continue
-            k2 = r2 // 3
             acc = 0.0
-            for v in range(max(k2 - 1, 0), kr + 2):
+            for v in range(max(k2 - 1, 0), kq + 2):
                 wv = w[v]
                 if wv == 0.0:
                     continue
-                s1 = 3 * (v - kr + 1)
+                s1 = 3 * (v - kq + 1)
                 s2 = 3 * (v - k2 + 1)
                 acc += wv * (
                     J[r, s1] * J[r2, s2] + J[r, s1 + 1] * J[r2, s2 + 1] + J[r, s1 + 2] * J[r2, s2 + 2]
                 )
-            band[r, d] = acc
-        if not (band[r, 0] > 1e-300):
+            band[q, d] = acc
+        if not (band[q, 0] > 1e-300):
             # every point of the row is fixed: nothing to solve
-            for d in range(BAND + 1):
-                band[r, d] = 0.0
-            band[r, 0] = 1.0
-            rhs[r] = 0.0
+            for d in range(bw + 1):
+                band[q, d] = 0.0
+            band[q, 0] = 1.0
+            rhs[q] = 0.0
             at[r] = -1.0
             continue
-        band[r, 0] += at[r]
-        rhs[r] = -C[r] - at[r] * lam[r]
-    # rows after an identity row must not couple to it (its column was zeroed by at < 0 above);
-    # a row made identity late (all points fixed) had zero products anyway
-    # banded Cholesky A = U^T U
-    for j in range(N):
+        band[q, 0] += at[r]
+        rhs[q] = -C[r] - at[r] * lam[r]
+    # banded Cholesky A = U^T U; band[j, 0] keeps 1 / U_jj
+    for j in range(M):
         d0 = band[j, 0]
-        s = d0
-        for k in range(max(0, j - BAND), j):
+        sq = d0
+        for k in range(max(0, j - bw), j):
             u = band[k, j - k]
-            s -= u * u
-        if not (s > 1e-12 * d0):
-            s = 1e-12 * d0 if d0 > 0.0 else 1.0
-        ujj = math.sqrt(s)
-        band[j, 0] = ujj
-        for i in range(j + 1, min(N, j + BAND + 1)):
+            sq -= u * u
+        if not (sq > 1e-12 * d0):
+            sq = 1e-12 * d0 if d0 > 0.0 else 1.0
+        inv = 1.0 / math.sqrt(sq)
+        band[j, 0] = inv
+        for i in range(j + 1, min(M, j + bw + 1)):
             t = band[j, i - j]
-            for k in range(max(0, i - BAND), j):
+            for k in range(max(0, i - bw), j):
                 t -= band[k, j - k] * band[k, i - k]
-            band[j, i - j] = t / ujj
+            band[j, i - j] = t * inv
     # U^T y = rhs, U z = y
-    for j in range(N):
+    for j in range(M):
         t = rhs[j]
-        for k in range(max(0, j - BAND), j):
+        for k in range(max(0, j - bw), j):
             t -= band[k, j - k] * rhs[k]
-        rhs[j] = t / band[j, 0]
-    for j in range(N - 1, -1, -1):
+        rhs[j] = t * band[j, 0]
+    for j in range(M - 1, -1, -1):
         t = rhs[j]
-        for i in range(j + 1, min(N, j + BAND + 1)):
+        for i in range(j + 1, min(M, j + bw + 1)):
             t -= band[j, i - j] * rhs[i]
-        rhs[j] = t / band[j, 0]
+        rhs[j] = t * band[j, 0]
     # dx = W J^T dlambda
     for v in range(n):
         dx[v, 0] = 0.0
         dx[v, 1] = 0.0
         dx[v, 2] = 0.0
-    for r in range(N):
+    for q in range(M):
+        kq = g0 + q // rpg
+        r = 3 * kq + off + q % rpg
         if at[r] < 0.0:
             continue
-        dl = rhs[r]
-        kr = r // 3
+        dl = rhs[q]
         for slot in range(3):
-            v = kr - 1 + slot
+            v = kq - 1 + slot
             if v < 0 or w[v] == 0.0:
                 continue
             g = w[v] * dl
@@ -656,13 +664,30 @@ def chain_solve(x, w, n, rest_len, J, C, at, lam, band, rhs, dx):
         lim = MAX_TURN * rest_len[k]
         if move * scale > lim and lim > 0.0:
             scale = lim / move
-    for r in range(N):
+    for q in range(M):
+        kq = g0 + q // rpg
+        r = 3 * kq + off + q % rpg
         if at[r] >= 0.0:
-            lam[r] += scale * rhs[r]
+            lam[r] += scale * rhs[q]
     for v in range(n):
         x[v, 0] += scale * dx[v, 0]
         x[v, 1] += scale * dx[v, 1]
         x[v, 2] += scale * dx[v, 2]
+
+
+@njit(cache=True, nogil=True)
+def chain_iteration(x, w, n, rest_len, ploc, alpha_s_t, abend_t, lam, frame, J, C, at, band, rhs, dx):
+    """One iteration of a chain: its bending rows solved together (banded, half-bandwidth 5), then its
+    stretch rows, recomputed at the new positions, solved together (half-bandwidth 2), so that every
+    iteration ends on exact (linearized) lengths. frame (6,): segment 0's tangent and normal carried by
+    the root. Stretch and bending are coupled only through this alternation (their rows are nearly
+    orthogonal)."""
+    t0x, t0y, t0z, n0x, n0y, n0z = frame[0], frame[1], frame[2], frame[3], frame[4], frame[5]
+    chain_rows(x, w, n, rest_len, ploc, alpha_s_t, abend_t, lam, t0x, t0y, t0z, n0x, n0y, n0z, J, C, at)
+    if n > 2:
+        band_solve(x, w, n, rest_len, J, C, at, lam, band, rhs, dx, n - 2, 2, 1, 1, 5)
+        chain_rows(x, w, n, rest_len, ploc, alpha_s_t, abend_t, lam, t0x, t0y, t0z, n0x, n0y, n0z, J, C, at)
+    band_solve(x, w, n, rest_len, J, C, at, lam, band, rhs, dx, n - 1, 1, 0, 0, 2)
 
 
 @njit(cache=True, nogil=True)
@@ -714,6 +739,7 @@ def simulate_part(
     prv = np.zeros((max(K, 1), PRM))
     rot = np.empty((3, 3))
     frame0 = np.empty((3, 3))
+    frame = np.empty(6)
     for s in range(start, stop):
         a = offsets[s]
         n = offsets[s + 1] - a
@@ -840,33 +866,18 @@ def simulate_part(
                 n0x = rot[0, 0] * frame0[1, 0] + rot[0, 1] * frame0[1, 1] + rot[0, 2] * frame0[1, 2]
                 n0y = rot[1, 0] * frame0[1, 0] + rot[1, 1] * frame0[1, 1] + rot[1, 2] * frame0[1, 2]
                 n0z = rot[2, 0] * frame0[1, 0] + rot[2, 1] * frame0[1, 1] + rot[2, 2] * frame0[1, 2]
+                frame[0], frame[1], frame[2] = t0x, t0y, t0z
+                frame[3], frame[4], frame[5] = n0x, n0y, n0z
                 for r in range(N):
                     lam[r] = 0.0
                 for i in range(n):
                     pen[i] = 0.0
                     contact[i] = -1
                 for _ in range(n_iter):
-                    # stretch and bending of the whole strand, solved together (one Gauss-Newton step)
-                    chain_rows(
-                        x,
-                        w,
-                        n,
-                        rest_len,
-                        ploc,
-                        alpha_s,
-                        abend_t,
-                        lam,
-                        t0x,
-                        t0y,
-                        t0z,
-                        n0x,
-                        n0y,
-                        n0z,
-                        Jr,
-                        Cr,
-                        atr,
+                    # bending of the whole strand solved together, then its stretch (exact lengths)
+                    chain_iteration(
+                        x, w, n, rest_len, ploc, alpha_s, abend_t, lam, frame, Jr, Cr, atr, band, rhs, dxs
                     )
-                    chain_solve(x, w, n, rest_len, Jr, Cr, atr, lam, band, rhs, dxs)
                     # collisions: project the free points out of every declared collider
                     for k in range(K):
                         kind = col_kind[k]
