@@ -14,7 +14,8 @@ Regenerate (from the repository root)::
 ``--animated`` also gives the head turn a physics scene for ``hairtool simulate`` (docs/simulate.md):
 a ``UsdPhysics.Scene`` (gravity: USD's defaults, minus the up axis at 9.81 m/s^2 in centimetres), and
 two colliders with ``UsdPhysics.CollisionAPI`` that turn with the head (transform time samples about
-the neck axis): a sphere inside the head and a capsule for the neck (:func:`add_physics_scene`).
+the neck axis): a sphere inside the head and a capsule for the neck; and ``HairtoolStrandMaterialAPI`` on
+``/Groom/guides`` with a little shape stiffness (:func:`add_physics_scene`).
 """
 
 from __future__ import annotations
@@ -47,16 +48,24 @@ DEFAULT_OUTPUT = Path(__file__).resolve().parent / "sample_groom.usda"
 HEAD_COLLIDER_RADIUS = 7.9
 #: The neck collider: a capsule along Y below the head, radius and cylinder height (cm), centre height.
 NECK_RADIUS, NECK_HEIGHT, NECK_CENTER_Y = 5.0, 10.0, 147.0
+#: The guides' HairtoolStrandMaterialAPI: a little shape matching keeps the combed style under gravity
+#: (a 40 um strand's own bending stiffness barely holds it).
+SHAPE_STIFFNESS = 0.01
+#: The guides' HairtoolStrandMaterialAPI: a little shape matching keeps the combed style under gravity
+#: (a 40 um strand's own bending stiffness barely holds it).
+SHAPE_STIFFNESS = 0.01
 
 
 def add_physics_scene(path: str, frames: int = 240) -> list[str]:
     """Add the head turn's physics scene to the animated sample at ``path`` (edited in place): a
     ``UsdPhysics.Scene`` with USD's default gravity, and under ``/Groom/colliders`` (an Xform turning
     with the head: translate to the neck axis, rotateY time-sampled at every frame, translate back) a
-    Sphere ``head`` and a Capsule ``neck``, both with ``UsdPhysics.CollisionAPI``. Returns the prims."""
+    Sphere ``head`` and a Capsule ``neck``, both with ``UsdPhysics.CollisionAPI``; and on ``/Groom/guides``
+    ``HairtoolStrandMaterialAPI`` with ``shapeStiffness`` :data:`SHAPE_STIFFNESS`. Returns the prims."""
     import numpy as np
     from pxr import Gf, Sdf, Usd, UsdGeom, UsdPhysics
 
+    import hairtool.usd  # noqa: F401  (registers hairtool's schemas)
     from hairtool.sample import HEAD_CENTER, NECK_AXIS_XZ, head_turn_angle
 
     layer = Sdf.Layer.FindOrOpen(str(path))
@@ -80,8 +89,11 @@ def add_physics_scene(path: str, frames: int = 240) -> list[str]:
     for collider in (head, neck):
         UsdPhysics.CollisionAPI.Apply(collider.GetPrim())
         UsdGeom.Imageable(collider).CreatePurposeAttr(UsdGeom.Tokens.guide)  # not drawn as geometry
+    guides = stage.GetPrimAtPath("/Groom/guides")
+    guides.AddAppliedSchema("HairtoolStrandMaterialAPI")
+    guides.GetAttribute("hairtool:strand:shapeStiffness").Set(SHAPE_STIFFNESS)
     layer.Save()
-    return [str(scene.GetPath()), str(head.GetPath()), str(neck.GetPath())]
+    return [str(scene.GetPath()), str(head.GetPath()), str(neck.GetPath()), str(guides.GetPath())]
 
 
 # --------------------------------------------------------------------------------------------

@@ -491,29 +491,42 @@ def test_sample_pipeline_simulate_then_interpolate_frames(cli, tmp_path):
         ("collider", "/Groom/colliders/neck"),
     } <= used
     assert report["frames"] == {"first": 1.0, "last": 4.0, "count": 4}
+    [material] = [e for e in report["plan"] if e["effect"] == "material" and e["prim"].endswith("/left")]
+    assert "on /Groom/guides (shape_stiffness)" in material["why"]
+    assert material["material"]["shape_stiffness"] == pytest.approx(make_sample.SHAPE_STIFFNESS)
     r = cli("bake", tmp_path / "rest.usda", "-o", tmp_path / "baked.usdc", "--children", "300", "-q")
     assert r.exit_code == 0, r.stderr
+
+    def interpolate(baked, sim, hair) -> np.ndarray:
+        args = ("interpolate", baked, "--guides", sim, "--frames", "1-4", "-o", hair, "-q")
+        r = cli(*args)
+        assert r.exit_code == 0, r.stderr
+        stage = Usd.Stage.Open(str(hair))
+        prims = [
+            p
+            for p in stage.Traverse()
+            if p.IsA(UsdGeom.BasisCurves) and "/hairtool/hair/" in str(p.GetPath())
+        ]
+        points = UsdGeom.BasisCurves(prims[0]).GetPointsAttr()
+        assert points.GetTimeSamples() == [1, 2, 3, 4]
+        return np.stack([np.asarray(points.Get(f)) for f in (1, 2, 3, 4)])
+
+    hair = interpolate(tmp_path / "baked.usdc", tmp_path / "sim.usdc", tmp_path / "hair.usda")
+    assert np.abs(hair[3] - hair[0]).max() > 0.1  # cm: the hair moves with the simulated guides
+    # a bake output as input: its guides and scalp through the bake's relationships; interpolate --frames
+    # plays the simulated guides over the bake's own hair (value clips win over the bake's points)
+    r = cli("bake", tmp_path / "turn.usda", "-o", tmp_path / "turn_baked.usdc", "--children", "300", "-q")
+    assert r.exit_code == 0, r.stderr
     r = cli(
-        "interpolate",
-        tmp_path / "baked.usdc",
-        "--guides",
-        tmp_path / "sim.usdc",
+        "simulate",
+        tmp_path / "turn_baked.usdc",
+        "-o",
+        tmp_path / "sim_bake.usdc",
         "--frames",
         "1-4",
-        "-o",
-        tmp_path / "hair.usda",
-        "-q",
-    )
-    assert r.exit_code == 0, r.stderr
-    stage = Usd.Stage.Open(str(tmp_path / "hair.usda"))
-    hair = [
-        p for p in stage.Traverse() if p.IsA(UsdGeom.BasisCurves) and "/hairtool/hair/" in str(p.GetPath())
-    ]
-    points = UsdGeom.BasisCurves(hair[0]).GetPointsAttr()
-    assert not np.allclose(np.asarray(points.Get(1)), np.asarray(points.Get(4)))
-    # a bake output as input: its guides and scalp through the bake's relationships
-    r = cli(
-        "simulate", tmp_path / "baked.usdc", "-o", tmp_path / "sim_bake.usdc", "--frames", "1-3", "--json"
+        "--json",
     )
     assert r.exit_code == 0, r.stderr
     assert json.loads(r.stdout)["prims"]["guides"] == ["/Groom/guides/left", "/Groom/guides/right"]
+    hair = interpolate(tmp_path / "turn_baked.usdc", tmp_path / "sim_bake.usdc", tmp_path / "hair_bake.usda")
+    assert np.abs(hair[3] - hair[0]).max() > 0.1

@@ -281,7 +281,8 @@ def read_gravity(stage: Usd.Stage, file: str) -> tuple[np.ndarray | None, list[d
     length = float(np.linalg.norm(direction))
     if length == 0.0:
         up = str(UsdGeom.GetStageUpAxis(stage))
-        direction = -np.eye(3)[_AXES[up]]
+        direction = np.zeros(3)
+        direction[_AXES[up]] = -1.0
         notes.append(f"gravityDirection (0, 0, 0): minus the stage's up axis {up}")
     else:
         direction = direction / length
