@@ -153,6 +153,9 @@ def test_without_any_effect_the_output_is_the_rest_pose_carried_by_the_scalp(tmp
         assert entries and not any(e["used"] for e in entries), (effect, report.plan)
     effects = captured["args"][6]
     assert effects.gravity is None and effects.colliders == () and effects.wind is None
+    stats = captured["result"].stats  # no dynamics or effect kernel ran, nothing was evaluated
+    assert stats["kernel_calls"]["dynamics"] == 0 and not any(stats["evaluations"].values())
+    assert not any(e["ran"] for e in report.solver_plan if e["effect"] in ("gravity", "collider", "wind"))
     # the expected pose, from the analytic head motion (not from the binding code)
     rest, counts = guide_points()
     rest = rest.astype(np.float32).astype(np.float64)  # as authored
@@ -345,6 +348,22 @@ def test_wind_comes_from_the_wind_schema_only():
     speed.Set(-1.0, 2.0)
     with pytest.raises(InputError, match=r"s.usda:/fan.hairtool:wind:speed: -1 at time 2 is negative"):
         sim_io.read_wind(stage, "s.usda", [1.0, 2.0, 3.0])
+
+
+def test_a_wind_prim_alone_runs_the_wind_and_nothing_else(tmp_path):
+    def build(stage):
+        prim = UsdGeom.Xform.Define(stage, "/wind").GetPrim()
+        prim.AddAppliedSchema("HairtoolWindAPI")
+        prim.GetAttribute("hairtool:wind:direction").Set(Gf.Vec3f(0, 0, 1))
+        prim.GetAttribute("hairtool:wind:speed").Set(200.0)
+
+    groom = make_scene(tmp_path / "groom.usda", "static", build=build)
+    report = api.simulate(groom, tmp_path / "sim.usdc", frames=[1, 2, 3, 4])
+    assert report.effects_used == ["wind"]
+    assert report.stats["evaluations"]["wind"] > 0 and report.stats["evaluations"]["gravity"] == 0
+    assert report.stats["evaluations"]["collider_queries"] == 0
+    tip = authored_points(tmp_path / "sim.usdc", "/Groom/guides", 4)[POINTS - 1]
+    assert tip[2] > guide_points()[0][POINTS - 1][2] + 1e-3  # blown toward +Z
 
 
 def test_material_schema_overrides_the_recipe(tmp_path):
