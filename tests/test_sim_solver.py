@@ -411,7 +411,7 @@ def test_transport_perpendicular_and_rotation_twins():
     r1 = np.array([[c, -s_, 0], [s_, c, 0], [0, 0, 1]])
     out = np.empty((3, 3))
     for s in (0.0, 0.3, 1.0):
-        ks.lerp_rotation(r0, r1, s, out)
+        ks.lerp_rotation(np.stack([r0, r1])[:, None], 1, 0, s, out)
         np.testing.assert_allclose(out, twin_lerp_rotation(r0, r1, s), atol=1e-14)
         np.testing.assert_allclose(out @ out.T, np.eye(3), atol=1e-12)
 
@@ -518,7 +518,7 @@ def test_collider_distance_twins():
     }
     for kind, prm in prms.items():
         for p in rng.normal(scale=1.2, size=(200, 3)):
-            d, nx, ny, nz, _ = ks.analytic_distance(kind, prm, *p)
+            d, nx, ny, nz, _ = ks.analytic_distance(kind, prm[None], 0, *p)
             dt_, nt = twin_distance(kind, prm, p)
             assert d == pytest.approx(dt_, abs=1e-12)
             np.testing.assert_allclose((nx, ny, nz), nt, atol=1e-9)

@@ -141,12 +141,12 @@ def transport(tx, ty, tz, nx, ny, nz, ux, uy, uz):
 
 
 @njit(cache=True, nogil=True)
-def lerp_rotation(r0, r1, s, out):
-    """out (3, 3) = the rotation between r0 and r1 at s in [0, 1]: the linear blend, Gram-Schmidt
-    re-orthonormalized over its columns (identity where the blend degenerates)."""
+def lerp_rotation(rot, f, strand, s, out):
+    """out (3, 3) = the rotation between rot[f - 1, strand] and rot[f, strand] at s in [0, 1]: the
+    linear blend, Gram-Schmidt re-orthonormalized over its columns (identity where it degenerates)."""
     for i in range(3):
         for j in range(3):
-            out[i, j] = (1.0 - s) * r0[i, j] + s * r1[i, j]
+            out[i, j] = (1.0 - s) * rot[f - 1, strand, i, j] + s * rot[f, strand, i, j]
     ax, ay, az, _ = unit_or(out[0, 0], out[1, 0], out[2, 0], 1.0, 0.0, 0.0)
     d = out[0, 1] * ax + out[1, 1] * ay + out[2, 1] * az
     bx, by, bz = out[0, 1] - d * ax, out[1, 1] - d * ay, out[2, 1] - d * az
@@ -205,38 +205,39 @@ def closest_on_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
 
 
 @njit(cache=True, nogil=True)
-def analytic_distance(kind, prm, px, py, pz):
+def analytic_distance(kind, prm, k, px, py, pz):
     """Signed distance of p to an analytic collider (negative inside) and the outward unit normal, with
-    the parameter of the closest feature (capsule: position along the axis). prm: one row of col_prm."""
+    the parameter of the closest feature (capsule: position along the axis). prm[k]: the collider's
+    parameters (indexed in place: no array view per query)."""
     if kind == SPHERE:
-        dx, dy, dz = px - prm[0], py - prm[1], pz - prm[2]
+        dx, dy, dz = px - prm[k, 0], py - prm[k, 1], pz - prm[k, 2]
         nx, ny, nz, d = unit_or(dx, dy, dz, 0.0, 0.0, 1.0)
-        return d - prm[3], nx, ny, nz, 0.0
+        return d - prm[k, 3], nx, ny, nz, 0.0
     if kind == CAPSULE:
-        ax, ay, az = prm[3] - prm[0], prm[4] - prm[1], prm[5] - prm[2]
+        ax, ay, az = prm[k, 3] - prm[k, 0], prm[k, 4] - prm[k, 1], prm[k, 5] - prm[k, 2]
         aa = ax * ax + ay * ay + az * az
         u = 0.0
         if aa > TINY * TINY:
-            u = ((px - prm[0]) * ax + (py - prm[1]) * ay + (pz - prm[2]) * az) / aa
+            u = ((px - prm[k, 0]) * ax + (py - prm[k, 1]) * ay + (pz - prm[k, 2]) * az) / aa
             u = min(1.0, max(0.0, u))
-        dx = px - (prm[0] + u * ax)
-        dy = py - (prm[1] + u * ay)
-        dz = pz - (prm[2] + u * az)
+        dx = px - (prm[k, 0] + u * ax)
+        dy = py - (prm[k, 1] + u * ay)
+        dz = pz - (prm[k, 2] + u * az)
         ux, uy, uz, _ = unit_or(ax, ay, az, 0.0, 0.0, 1.0)
         fx, fy, fz = perpendicular(ux, uy, uz)
         nx, ny, nz, d = unit_or(dx, dy, dz, fx, fy, fz)
-        return d - prm[6], nx, ny, nz, u
+        return d - prm[k, 6], nx, ny, nz, u
     if kind == PLANE:
-        d = (px - prm[0]) * prm[3] + (py - prm[1]) * prm[4] + (pz - prm[2]) * prm[5]
-        return d, prm[3], prm[4], prm[5], 0.0
+        d = (px - prm[k, 0]) * prm[k, 3] + (py - prm[k, 1]) * prm[k, 4] + (pz - prm[k, 2]) * prm[k, 5]
+        return d, prm[k, 3], prm[k, 4], prm[k, 5], 0.0
     # CUBE: p = l M + t (row vectors); local l = (p - t) M^-1
-    m00, m01, m02 = prm[0], prm[1], prm[2]
-    m10, m11, m12 = prm[3], prm[4], prm[5]
-    m20, m21, m22 = prm[6], prm[7], prm[8]
+    m00, m01, m02 = prm[k, 0], prm[k, 1], prm[k, 2]
+    m10, m11, m12 = prm[k, 3], prm[k, 4], prm[k, 5]
+    m20, m21, m22 = prm[k, 6], prm[k, 7], prm[k, 8]
     det = m00 * (m11 * m22 - m12 * m21) - m01 * (m10 * m22 - m12 * m20) + m02 * (m10 * m21 - m11 * m20)
     if abs(det) <= 1e-300:
         return 1e300, 0.0, 0.0, 1.0, 0.0
-    qx, qy, qz = px - prm[9], py - prm[10], pz - prm[11]
+    qx, qy, qz = px - prm[k, 9], py - prm[k, 10], pz - prm[k, 11]
     # l = q M^-1: solve l M = q, i.e. M^T l^T = q^T (Cramer with the columns of M^T = rows of M)
     lx = (qx * (m11 * m22 - m12 * m21) - qy * (m10 * m22 - m12 * m20) + qz * (m10 * m21 - m11 * m20)) / det
     ly = -(qx * (m01 * m22 - m02 * m21) - qy * (m00 * m22 - m02 * m20) + qz * (m00 * m21 - m01 * m20)) / det
@@ -245,16 +246,16 @@ def analytic_distance(kind, prm, px, py, pz):
     s0 = norm3(m00, m01, m02)
     s1 = norm3(m10, m11, m12)
     s2 = norm3(m20, m21, m22)
-    hx, hy, hz = prm[12], prm[13], prm[14]
+    hx, hy, hz = prm[k, 12], prm[k, 13], prm[k, 14]
     ox, oy, oz = abs(lx) - hx, abs(ly) - hy, abs(lz) - hz
     if ox > 0.0 or oy > 0.0 or oz > 0.0:
         # outside: the closest point of the box, back in stage units
         cx = min(max(lx, -hx), hx)
         cy = min(max(ly, -hy), hy)
         cz = min(max(lz, -hz), hz)
-        wx = px - (cx * m00 + cy * m10 + cz * m20 + prm[9])
-        wy = py - (cx * m01 + cy * m11 + cz * m21 + prm[10])
-        wz = pz - (cx * m02 + cy * m12 + cz * m22 + prm[11])
+        wx = px - (cx * m00 + cy * m10 + cz * m20 + prm[k, 9])
+        wy = py - (cx * m01 + cy * m11 + cz * m21 + prm[k, 10])
+        wz = pz - (cx * m02 + cy * m12 + cz * m22 + prm[k, 11])
         nx, ny, nz, d = unit_or(wx, wy, wz, 0.0, 0.0, 1.0)
         return d, nx, ny, nz, 0.0
     # inside: the nearest face in stage distance
@@ -333,20 +334,59 @@ def collider_prm(col_prm, f0, f1, s, out):
             out[k, j] = (1.0 - s) * col_prm[f0, k, j] + s * col_prm[f1, k, j]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
+def sphere_distance(prm, k, px, py, pz):
+    """Signed distance of p to sphere k of prm and the outward normal (the fast path of
+    :func:`analytic_distance`)."""
+    dx, dy, dz = px - prm[k, 0], py - prm[k, 1], pz - prm[k, 2]
+    dd = math.sqrt(dx * dx + dy * dy + dz * dz)
+    if dd > TINY:
+        inv = 1.0 / dd
+        return dd - prm[k, 3], dx * inv, dy * inv, dz * inv
+    return dd - prm[k, 3], 0.0, 0.0, 1.0
+
+
+@njit(cache=True, nogil=True, inline="always")
+def capsule_distance(prm, k, px, py, pz):
+    """Signed distance of p to capsule k of prm, the outward normal and the axis parameter (the fast
+    path of :func:`analytic_distance`; a point on the axis takes the same fallback normal)."""
+    ax, ay, az = prm[k, 3] - prm[k, 0], prm[k, 4] - prm[k, 1], prm[k, 5] - prm[k, 2]
+    aa = ax * ax + ay * ay + az * az
+    u = 0.0
+    if aa > TINY * TINY:
+        u = ((px - prm[k, 0]) * ax + (py - prm[k, 1]) * ay + (pz - prm[k, 2]) * az) / aa
+        u = min(1.0, max(0.0, u))
+    dx = px - (prm[k, 0] + u * ax)
+    dy = py - (prm[k, 1] + u * ay)
+    dz = pz - (prm[k, 2] + u * az)
+    dd = math.sqrt(dx * dx + dy * dy + dz * dz)
+    if dd > TINY:
+        inv = 1.0 / dd
+        return dd - prm[k, 6], dx * inv, dy * inv, dz * inv, u
+    ux, uy, uz, _ = unit_or(ax, ay, az, 0.0, 0.0, 1.0)
+    fx, fy, fz = perpendicular(ux, uy, uz)
+    return dd - prm[k, 6], fx, fy, fz, u
+
+
+@njit(cache=True, nogil=True, inline="always")
 def contact_distance(kind, k, cur, mesh_pts, mesh_tris, col_tris, f0, f1, s, px, py, pz):
     """(d, nx, ny, nz, aux, tri, wa, wb, wc) of collider k at the current substep."""
+    if kind == SPHERE:
+        d, nx, ny, nz = sphere_distance(cur, k, px, py, pz)
+        return d, nx, ny, nz, 0.0, -1, 1.0, 0.0, 0.0
+    if kind == CAPSULE:
+        d, nx, ny, nz, u = capsule_distance(cur, k, px, py, pz)
+        return d, nx, ny, nz, u, -1, 1.0, 0.0, 0.0
     if kind == MESH:
-        prm = cur[k]
-        bx, by, bz = px - prm[0], py - prm[1], pz - prm[2]
-        if bx * bx + by * by + bz * bz > prm[3] * prm[3]:
+        bx, by, bz = px - cur[k, 0], py - cur[k, 1], pz - cur[k, 2]
+        if bx * bx + by * by + bz * bz > cur[k, 3] * cur[k, 3]:
             # outside the bounding sphere (its radius already holds the margin): far
             return 1e300, 0.0, 0.0, 1.0, 0.0, -1, 1.0, 0.0, 0.0
         d, nx, ny, nz, t, wa, wb, wc = mesh_distance(
             mesh_pts, mesh_tris, col_tris[k, 0], col_tris[k, 1], f0, f1, s, px, py, pz
         )
         return d, nx, ny, nz, 0.0, t, wa, wb, wc
-    d, nx, ny, nz, aux = analytic_distance(kind, cur[k], px, py, pz)
+    d, nx, ny, nz, aux = analytic_distance(kind, cur, k, px, py, pz)
     return d, nx, ny, nz, aux, -1, 1.0, 0.0, 0.0
 
 
@@ -380,19 +420,27 @@ def collider_motion(
             dz += wj * ds * (mesh_pts[f1, iv, 2] - mesh_pts[f0, iv, 2])
         return dx, dy, dz
     # CUBE: local coordinates of p in the current pose, placed by the previous pose
-    c = cur[k]
-    m00, m01, m02, m10, m11, m12, m20, m21, m22 = c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8]
+    m00, m01, m02, m10, m11, m12, m20, m21, m22 = (
+        cur[k, 0],
+        cur[k, 1],
+        cur[k, 2],
+        cur[k, 3],
+        cur[k, 4],
+        cur[k, 5],
+        cur[k, 6],
+        cur[k, 7],
+        cur[k, 8],
+    )
     det = m00 * (m11 * m22 - m12 * m21) - m01 * (m10 * m22 - m12 * m20) + m02 * (m10 * m21 - m11 * m20)
     if abs(det) <= 1e-300:
         return 0.0, 0.0, 0.0
-    qx, qy, qz = px - c[9], py - c[10], pz - c[11]
+    qx, qy, qz = px - cur[k, 9], py - cur[k, 10], pz - cur[k, 11]
     lx = (qx * (m11 * m22 - m12 * m21) - qy * (m10 * m22 - m12 * m20) + qz * (m10 * m21 - m11 * m20)) / det
     ly = -(qx * (m01 * m22 - m02 * m21) - qy * (m00 * m22 - m02 * m20) + qz * (m00 * m21 - m01 * m20)) / det
     lz = (qx * (m01 * m12 - m02 * m11) - qy * (m00 * m12 - m02 * m10) + qz * (m00 * m11 - m01 * m10)) / det
-    p = prv[k]
-    ox = lx * p[0] + ly * p[3] + lz * p[6] + p[9]
-    oy = lx * p[1] + ly * p[4] + lz * p[7] + p[10]
-    oz = lx * p[2] + ly * p[5] + lz * p[8] + p[11]
+    ox = lx * prv[k, 0] + ly * prv[k, 3] + lz * prv[k, 6] + prv[k, 9]
+    oy = lx * prv[k, 1] + ly * prv[k, 4] + lz * prv[k, 7] + prv[k, 10]
+    oz = lx * prv[k, 2] + ly * prv[k, 5] + lz * prv[k, 8] + prv[k, 11]
     return px - ox, py - oy, pz - oz
 
 
@@ -556,6 +604,23 @@ def chain_rows(x, w, n, rest_len, ploc, alpha_s_t, abend_t, lam, t0x, t0y, t0z, 
         l0 = l1
 
 
+@njit(cache=True, nogil=True)
+def stretch_rows(x, w, n, rest_len, alpha_s_t, t0x, t0y, t0z, J, C, at):
+    """Only the stretch rows of :func:`chain_rows` (rows 3k), the same values: after the bending solve
+    the bending rows are not needed again in the iteration."""
+    px, py, pz = t0x, t0y, t0z
+    for k in range(n - 1):
+        r = 3 * k
+        t1x, t1y, t1z, l1 = unit_or(
+            x[k + 1, 0] - x[k, 0], x[k + 1, 1] - x[k, 1], x[k + 1, 2] - x[k, 2], px, py, pz
+        )
+        J[r, 3], J[r, 4], J[r, 5] = -t1x, -t1y, -t1z
+        J[r, 6], J[r, 7], J[r, 8] = t1x, t1y, t1z
+        C[r] = l1 - rest_len[k]
+        at[r] = alpha_s_t if w[k] + w[k + 1] > 0.0 else -1.0
+        px, py, pz = t1x, t1y, t1z
+
+
 @njit(cache=True, nogil=True, fastmath=FASTMATH)
 def band_solve(x, w, n, rest_len, J, C, at, lam, band, rhs, dx, ng, rpg, off, g0, bw):
     """One XPBD iteration over a family of the chain's rows, all at once: rows ``3 k + off + a``
@@ -686,7 +751,7 @@ def chain_iteration(x, w, n, rest_len, ploc, alpha_s_t, abend_t, lam, frame, J, 
     chain_rows(x, w, n, rest_len, ploc, alpha_s_t, abend_t, lam, t0x, t0y, t0z, n0x, n0y, n0z, J, C, at)
     if n > 2:
         band_solve(x, w, n, rest_len, J, C, at, lam, band, rhs, dx, n - 2, 2, 1, 1, 5)
-        chain_rows(x, w, n, rest_len, ploc, alpha_s_t, abend_t, lam, t0x, t0y, t0z, n0x, n0y, n0z, J, C, at)
+        stretch_rows(x, w, n, rest_len, alpha_s_t, t0x, t0y, t0z, J, C, at)
     band_solve(x, w, n, rest_len, J, C, at, lam, band, rhs, dx, n - 1, 1, 0, 0, 2)
 
 
@@ -796,12 +861,15 @@ def simulate_part(
                 out_points[0, a + i, c] = x[i, c] * inv_u
                 out_vel[0, a + i, c] = 0.0
         pmax = 0.0
+        n_grav = 0
+        n_wind = 0
+        n_col = 0
         for f in range(1, F):
             for sub in range(n_sub):
                 sf = (sub + 1.0) / n_sub
                 sp = sub / n_sub
                 t_now = (f - 1 + sf) / fps
-                lerp_rotation(root_rot[f - 1, s], root_rot[f, s], sf, rot)
+                lerp_rotation(root_rot, f, s, sf, rot)
                 if K > 0:
                     collider_prm(col_prm, f - 1, f, sf, cur)
                     collider_prm(col_prm, f - 1, f, sp, prv)
@@ -827,7 +895,7 @@ def simulate_part(
                         ax += gx
                         ay += gy
                         az += gz
-                        evals[s, E_GRAVITY] += 1
+                        n_grav += 1
                     if has_w:
                         # drag on the relative wind normal to the strand
                         tx, ty, tz, _ = unit_or(
@@ -843,7 +911,7 @@ def simulate_part(
                         ax += drag * (rx - d * tx)
                         ay += drag * (ry - d * ty)
                         az += drag * (rz - d * tz)
-                        evals[s, E_WIND] += 1
+                        n_wind += 1
                     # damping acts on the velocity carried over, not on this substep's forces (a
                     # damped strand at rest then holds its static equilibrium exactly)
                     v[i, 0] = v[i, 0] * damp + dt * ax
@@ -896,7 +964,7 @@ def simulate_part(
                                 x[i, 1],
                                 x[i, 2],
                             )
-                            evals[s, E_COLLIDE] += 1
+                            n_col += 1
                             if d < margin:
                                 depth = margin - d
                                 x[i, 0] += depth * nx
@@ -965,7 +1033,7 @@ def simulate_part(
                                 x[i, 1],
                                 x[i, 2],
                             )
-                            evals[s, E_COLLIDE] += 1
+                            n_col += 1
                             if d < margin:
                                 x[i, 0] += (margin - d) * nx
                                 x[i, 1] += (margin - d) * ny
@@ -989,6 +1057,9 @@ def simulate_part(
                     out_points[f, a + i, c] = x[i, c] * inv_u
                     out_vel[f, a + i, c] = v[i, c] * inv_u
         max_pen[s] = pmax * inv_u
+        evals[s, E_GRAVITY] = n_grav
+        evals[s, E_WIND] = n_wind
+        evals[s, E_COLLIDE] = n_col
 
 
 def simulate_kernel(
