@@ -510,7 +510,7 @@ def simulate(groom, output, frames, recipe_path, settings, guides, scalp, stages
     if not (quiet or as_json):
         for entry in report.plan:
             if entry["effect"] != "material":
-                mark = "ran    " if entry["used"] else "skipped"
+                mark = "ran    " if entry["ran"] else "skipped"
                 _out.print(f"{mark} {entry['effect']} {entry['prim'] or ''}: {entry['why']}", markup=False)
         c = report.counts
         _out.print(

@@ -60,7 +60,7 @@ class SimulateReport(Report):
             {
                 e["effect"]
                 for e in self.plan
-                if e.get("used") and e["effect"] in ("gravity", "collider", "wind")
+                if e.get("ran") and e["effect"] in ("gravity", "collider", "wind")
             }
         )
 
@@ -284,7 +284,7 @@ def simulate(
                 {
                     "effect": "roots",
                     "prim": ", ".join(groom.scalp.mesh_names),
-                    "used": True,
+                    "ran": True,
                     "why": "roots bound to their closest scalp triangles at the rest frame "
                     f"{frames[0]:g}; the scalp is {'animated' if animated else 'static'}",
                 }
@@ -298,7 +298,7 @@ def simulate(
             {
                 "effect": "collider",
                 "prim": None,
-                "used": False,
+                "ran": False,
                 "why": "no prim applies UsdPhysics.CollisionAPI",
             }
         ]
@@ -318,7 +318,7 @@ def simulate(
                 {
                     "effect": "roots",
                     "prim": None,
-                    "used": False,
+                    "ran": False,
                     "why": "no scalp: the roots stay where they are",
                 }
             )
@@ -332,7 +332,7 @@ def simulate(
             {
                 "effect": "material",
                 "prim": groom.guides.group_names[k],
-                "used": True,
+                "ran": True,
                 "why": (
                     f"HairtoolStrandMaterialAPI on {where} "
                     f"({', '.join(sorted(authored)) or 'nothing authored'}) over the recipe's [simulate]"

@@ -150,7 +150,7 @@ def test_without_any_effect_the_output_is_the_rest_pose_carried_by_the_scalp(tmp
     assert report.effects_used == []
     for effect in ("gravity", "collider", "wind"):
         entries = [e for e in report.plan if e["effect"] == effect]
-        assert entries and not any(e["used"] for e in entries), (effect, report.plan)
+        assert entries and not any(e["ran"] for e in entries), (effect, report.plan)
     effects = captured["args"][6]
     assert effects.gravity is None and effects.colliders == () and effects.wind is None
     stats = captured["result"].stats  # no dynamics or effect kernel ran, nothing was evaluated
@@ -189,16 +189,16 @@ def test_gravity_comes_from_the_physics_scene_with_usd_defaults(up, mpu, directi
     physics_scene(direction, magnitude)(stage)
     gravity, plan = sim_io.read_gravity(stage, "scene.usda")
     np.testing.assert_allclose(gravity, expected, rtol=1e-9)
-    assert plan[0]["used"] and plan[0]["prim"] == "/physicsScene"
+    assert plan[0]["ran"] and plan[0]["prim"] == "/physicsScene"
 
 
 def test_no_physics_scene_or_zero_magnitude_is_no_gravity():
     gravity, plan = sim_io.read_gravity(memory_stage(), "s.usda")
-    assert gravity is None and not plan[0]["used"] and "UsdPhysics.Scene" in plan[0]["why"]
+    assert gravity is None and not plan[0]["ran"] and "UsdPhysics.Scene" in plan[0]["why"]
     stage = memory_stage()
     physics_scene(None, 0.0)(stage)
     gravity, plan = sim_io.read_gravity(stage, "s.usda")
-    assert gravity is None and not plan[0]["used"]
+    assert gravity is None and not plan[0]["ran"]
 
 
 # ------------------------------------------------------------------------------------- colliders
@@ -225,8 +225,8 @@ def test_only_prims_with_collision_api_enabled_collide():
     assert [c.path for c in colliders] == ["/enabled", "/default"]
     by_prim = {e["prim"]: e for e in plan}
     assert "/plain" not in by_prim
-    assert not by_prim["/disabled"]["used"] and "collisionEnabled = false" in by_prim["/disabled"]["why"]
-    assert not by_prim["/cylinder"]["used"] and "not a supported collider" in by_prim["/cylinder"]["why"]
+    assert not by_prim["/disabled"]["ran"] and "collisionEnabled = false" in by_prim["/disabled"]["why"]
+    assert not by_prim["/cylinder"]["ran"] and "not a supported collider" in by_prim["/cylinder"]["why"]
 
 
 def test_colliders_follow_their_animated_world_transform():
@@ -268,7 +268,7 @@ def test_colliders_follow_their_animated_world_transform():
     np.testing.assert_allclose(
         found["/box"].arrays["matrix"][0][:3, :3], [[0, 1, 0], [-1, 0, 0], [0, 0, 1]], atol=1e-12
     )
-    animated = {e["prim"]: e["animated"] for e in plan if e["used"]}
+    animated = {e["prim"]: e["animated"] for e in plan if e["ran"]}
     assert animated["/rig/ball"] and not animated["/floor"]
 
 
@@ -344,7 +344,7 @@ def test_wind_comes_from_the_wind_schema_only():
     np.testing.assert_allclose(wind.velocity, [[0, 0, -100], [0, 0, -200], [0, 0, -300]], atol=1e-9)
     np.testing.assert_allclose(wind.turbulence, 0.25)
     assert wind.seed == 7 and wind.path == "/fan"
-    assert {e["prim"]: e["used"] for e in plan} == {"/fan": True, "/off": False}
+    assert {e["prim"]: e["ran"] for e in plan} == {"/fan": True, "/off": False}
     speed.Set(-1.0, 2.0)
     with pytest.raises(InputError, match=r"s.usda:/fan.hairtool:wind:speed: -1 at time 2 is negative"):
         sim_io.read_wind(stage, "s.usda", [1.0, 2.0, 3.0])
@@ -503,7 +503,7 @@ def test_sample_pipeline_simulate_then_interpolate_frames(cli, tmp_path):
     r = cli("simulate", tmp_path / "turn.usda", "-o", tmp_path / "sim.usdc", "--frames", "1-4", "--json")
     assert r.exit_code == 0, r.stderr
     report = json.loads(r.stdout)
-    used = {(e["effect"], e["prim"]) for e in report["plan"] if e["used"]}
+    used = {(e["effect"], e["prim"]) for e in report["plan"] if e["ran"]}
     assert {
         ("gravity", "/Groom/physicsScene"),
         ("collider", "/Groom/colliders/head"),

@@ -12,7 +12,7 @@ Every effect comes from the scene only (docs/simulate.md):
 * wind from prims that apply hairtool's ``HairtoolWindAPI``;
 * the strand material from ``HairtoolStrandMaterialAPI`` on (or above) the guides prims.
 
-Each reader also returns plan entries (``{"effect", "prim", "used", "why"}``): what it found and
+Each reader also returns plan entries (``{"effect", "prim", "ran", "why"}``): what it found and
 what it left out, and why. Matrices are row-vector 4 x 4 (``p' = p @ M``), USD's convention.
 """
 
@@ -53,7 +53,7 @@ MATERIAL_ATTRIBUTES = {
 
 
 def _entry(effect: str, prim: str | None, used: bool, why: str, **more) -> dict:
-    return {"effect": effect, "prim": prim, "used": used, "why": why, **more}
+    return {"effect": effect, "prim": prim, "ran": used, "why": why, **more}
 
 
 def _matrix(cache: UsdGeom.XformCache, prim: Usd.Prim) -> np.ndarray:
