@@ -342,6 +342,15 @@ def simulate(
                 "material": dataclasses.asdict(material),
             }
         )
+    for where in io.unused_schema_prims(source, groom.guides.group_names):
+        plan.append(
+            {
+                "effect": "material",
+                "prim": where,
+                "ran": False,
+                "why": "HairtoolStrandMaterialAPI on a prim neither a simulated guides prim nor above one",
+            }
+        )
     effects = Effects(gravity=gravity, colliders=tuple(colliders), wind=wind)
     report.plan = plan
 

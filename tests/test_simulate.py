@@ -370,6 +370,8 @@ def test_material_schema_overrides_the_recipe(tmp_path):
     from hairtool.recipe import load_recipe
 
     def build(stage):
+        elsewhere = stage.GetPrimAtPath("/Groom/head")  # not above the guides: listed as unused
+        elsewhere.AddAppliedSchema("HairtoolStrandMaterialAPI")
         prim = stage.GetPrimAtPath("/Groom")  # above the guides: the nearest applies
         prim.AddAppliedSchema("HairtoolStrandMaterialAPI")
         prim.GetAttribute("hairtool:strand:damping").Set(2.5)
@@ -402,8 +404,12 @@ def test_material_schema_overrides_the_recipe(tmp_path):
         groom, tmp_path / "s.usdc", frames=[1, 2, 3], overrides={"simulate.substeps": 3}, solver=solver
     )
     assert seen["material"].damping == 2.5 and seen["material"].substeps == 3
-    [entry] = [e for e in report.plan if e["effect"] == "material"]
-    assert "HairtoolStrandMaterialAPI on /Groom" in entry["why"]
+    entries = {e["prim"]: e for e in report.plan if e["effect"] == "material"}
+    assert (
+        entries["/Groom/guides"]["ran"]
+        and "HairtoolStrandMaterialAPI on /Groom " in entries["/Groom/guides"]["why"]
+    )
+    assert not entries["/Groom/head"]["ran"]
 
 
 # ------------------------------------------------------------------------------------- errors
@@ -454,6 +460,8 @@ def test_output_is_a_layer_over_the_input_with_animated_guides(tmp_path):
     out = tmp_path / "sim.usdc"
     report = api.simulate(groom, out)
     assert report.effects_used == ["gravity"] and report.frames == [1.0, 2, 3, 4, 5, 6] and report.fps == 24
+    api.simulate(groom, tmp_path / "again.usdc")  # deterministic: the same input gives the same bytes
+    assert (tmp_path / "again.usdc").read_bytes() == out.read_bytes()
     layer = Sdf.Layer.FindOrOpen(str(out))
     assert list(layer.subLayerPaths) == ["./groom.usda"]
     spec = layer.GetPrimAtPath("/Groom/guides")
