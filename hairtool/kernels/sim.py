@@ -625,7 +625,7 @@ def stretch_rows(x, w, n, rest_len, alpha_s_t, t0x, t0y, t0z, J, C, at):
 def band_solve(x, w, n, rest_len, J, C, at, lam, band, rhs, dx, ng, rpg, off, g0, bw):
     """One XPBD iteration over a family of the chain's rows, all at once: rows ``3 k + off + a``
     (a < rpg) of the groups k = g0 .. g0 + ng - 1 (stretch: rpg 1, off 0, g0 0; bending: rpg 2, off 1,
-    g0 1). Their system (J W J^T + alpha~) dlambda = -C - alpha~ lambda is banded (a row of group k
+    g0 1; rpg is 1 or 2). Their system (J W J^T + alpha~) dlambda = -C - alpha~ lambda is banded (a row of group k
     touches points k - 1 .. k + 1; half-bandwidth ``bw``: 2 for stretch, 5 for bending) and solved by
     Cholesky in band storage (band[q, d] = A[q, q + d]); then lambda += dlambda, x += W J^T dlambda,
     the step scaled so no segment turns by more than MAX_TURN (a trust region). Absent rows (at < 0)
@@ -633,10 +633,13 @@ def band_solve(x, w, n, rest_len, J, C, at, lam, band, rhs, dx, ng, rpg, off, g0
     rounding makes non-positive is floored at 1e-12 of its diagonal (a singular configuration stays
     finite)."""
     M = ng * rpg
+    # rpg is 1 or 2: group and row within it by shift and mask (integer division is slow)
+    sh = 1 if rpg == 2 else 0
+    mask = rpg - 1
     # assembly
     for q in range(M):
-        kq = g0 + q // rpg
-        r = 3 * kq + off + q % rpg
+        kq = g0 + (q >> sh)
+        r = 3 * kq + off + (q & mask)
         for d in range(bw + 1):
             band[q, d] = 0.0
         if at[r] < 0.0:
@@ -647,8 +650,8 @@ def band_solve(x, w, n, rest_len, J, C, at, lam, band, rhs, dx, ng, rpg, off, g0
             q2 = q + d
             if q2 >= M:
                 break
-            k2 = g0 + q2 // rpg
-            r2 = 3 * k2 + off + q2 % rpg
+            k2 = g0 + (q2 >> sh)
+            r2 = 3 * k2 + off + (q2 & mask)
             if at[r2] < 0.0:
                 continue
             acc = 0.0
@@ -705,8 +708,8 @@ def band_solve(x, w, n, rest_len, J, C, at, lam, band, rhs, dx, ng, rpg, off, g0
         dx[v, 1] = 0.0
         dx[v, 2] = 0.0
     for q in range(M):
-        kq = g0 + q // rpg
-        r = 3 * kq + off + q % rpg
+        kq = g0 + (q >> sh)
+        r = 3 * kq + off + (q & mask)
         if at[r] < 0.0:
             continue
         dl = rhs[q]
@@ -730,8 +733,8 @@ def band_solve(x, w, n, rest_len, J, C, at, lam, band, rhs, dx, ng, rpg, off, g0
         if move * scale > lim and lim > 0.0:
             scale = lim / move
     for q in range(M):
-        kq = g0 + q // rpg
-        r = 3 * kq + off + q % rpg
+        kq = g0 + (q >> sh)
+        r = 3 * kq + off + (q & mask)
         if at[r] >= 0.0:
             lam[r] += scale * rhs[q]
     for v in range(n):
