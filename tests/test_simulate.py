@@ -366,6 +366,46 @@ def test_a_wind_prim_alone_runs_the_wind_and_nothing_else(tmp_path):
     assert tip[2] > guide_points()[0][POINTS - 1][2] + 1e-3  # blown toward +Z
 
 
+def test_guides_under_a_transform_are_written_back_in_their_local_space(tmp_path):
+    """Guides below a translated and scaled Xform: the solver works in world space, the layer holds
+    local points, and what a reader composes (world) is the carried rest pose."""
+    from hairtool.usd import read_guide_points
+
+    def build(stage):
+        old = stage.GetPrimAtPath("/Groom/guides")
+        rig = UsdGeom.Xform.Define(stage, "/Groom/rig")
+        rig.AddTranslateOp().Set(Gf.Vec3d(1, 2, 3))
+        rig.AddScaleOp().Set(Gf.Vec3f(2, 2, 2))
+        curves = UsdGeom.BasisCurves.Define(stage, "/Groom/rig/guides")
+        curves.CreateTypeAttr("linear")
+        curves.CreateCurveVertexCountsAttr(old.GetAttribute("curveVertexCounts").Get())
+        local = (guide_points()[0] - [1, 2, 3]) / 2.0
+        curves.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(local.astype(np.float32)))
+        stage.RemovePrim("/Groom/guides")
+
+    groom = make_scene(tmp_path / "groom.usda", "xform", build=build)
+    api.simulate(groom, tmp_path / "sim.usdc")
+    world = read_guide_points(tmp_path / "sim.usdc", ["/Groom/rig/guides"], [1.0, 4.0, 6.0])
+    rest = ((guide_points()[0] - [1, 2, 3]) / 2.0).astype(np.float32).astype(np.float64) * 2.0 + [1, 2, 3]
+    for f, got in zip((1, 4, 6), world, strict=True):
+        np.testing.assert_allclose(got, rest @ rigid(f)[:3, :3] + rigid(f)[3, :3], atol=2e-5)
+    local = authored_points(tmp_path / "sim.usdc", "/Groom/rig/guides", 1)
+    np.testing.assert_allclose(local, (rest - [1, 2, 3]) / 2.0, atol=1e-5)
+
+
+def test_without_a_time_range_the_frames_must_be_given(cli, tmp_path):
+    groom = make_scene(tmp_path / "groom.usda", "static")
+    layer = Sdf.Layer.FindOrOpen(groom)
+    layer.ClearStartTimeCode()
+    layer.ClearEndTimeCode()
+    layer.Save()
+    r = cli("simulate", groom, "-o", tmp_path / "out.usdc", "-q")
+    assert r.exit_code == 2 and "say which frames to simulate with --frames" in r.stderr
+    r = cli("simulate", groom, "-o", tmp_path / "out.usdc", "--frames", "1-3x0.5", "--json")
+    assert r.exit_code == 0, r.stderr
+    assert json.loads(r.stdout)["fps"] == 48  # 24 time codes per second, half a time code a frame
+
+
 def test_material_schema_overrides_the_recipe(tmp_path):
     from hairtool.recipe import load_recipe
 
