@@ -625,9 +625,9 @@ def stretch_rows(x, w, n, rest_len, alpha_s_t, t0x, t0y, t0z, J, C, at):
 def band_solve(x, w, n, rest_len, J, C, at, lam, band, rhs, dx, ng, rpg, off, g0, bw):
     """One XPBD iteration over a family of the chain's rows, all at once: rows ``3 k + off + a``
     (a < rpg) of the groups k = g0 .. g0 + ng - 1 (stretch: rpg 1, off 0, g0 0; bending: rpg 2, off 1,
-    g0 1; rpg is 1 or 2). Their system (J W J^T + alpha~) dlambda = -C - alpha~ lambda is banded (a row of group k
-    touches points k - 1 .. k + 1; half-bandwidth ``bw``: 2 for stretch, 5 for bending) and solved by
-    Cholesky in band storage (band[q, d] = A[q, q + d]); then lambda += dlambda, x += W J^T dlambda,
+    g0 1; rpg is 1 or 2). Their system (J W J^T + alpha~) dlambda = -C - alpha~ lambda is banded (a row
+    of group k touches points k - 1 .. k + 1; half-bandwidth ``bw``: 2 for stretch, 5 for bending) and
+    solved by Cholesky in band storage (band[q, d] = A[q, q + d]); then lambda += dlambda, x += W J^T dlambda,
     the step scaled so no segment turns by more than MAX_TURN (a trust region). Absent rows (at < 0)
     and rows whose points are all fixed are identity rows with a zero right-hand side; a pivot that
     rounding makes non-positive is floored at 1e-12 of its diagonal (a singular configuration stays
