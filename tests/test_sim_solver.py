@@ -462,7 +462,8 @@ def test_chain_rows_and_solve_twins():
             np.testing.assert_allclose(dense[3:-3], Jd[r], atol=1e-12)
         for family, args in ((0, (n - 1, 1, 0, 0, 2)), (1, (n - 2, 2, 1, 1, 5))):
             x_k, lam_k = x.copy(), lam.copy()
-            scratch = (np.zeros((N, ks.BAND + 1)), np.zeros(N), np.zeros((n, 3)))
+            scratch = (np.zeros((N, ks.BAND + 1)), np.zeros(N), np.zeros((n, 3)), np.zeros((N, 9)))
+            scratch += (np.zeros(N, np.int64), np.zeros(N, np.int64))
             ks.band_solve(x_k, w, n, rl, J, C, at.copy(), lam_k, *scratch, *args)
             x_t, lam_t = twin_chain_solve(x, w, Jd, Cd, atd, lam, rl, family)
             np.testing.assert_allclose(x_k, x_t, rtol=1e-9, atol=1e-12)
@@ -874,3 +875,25 @@ def test_gating_only_declared_effects_evaluate():
     ev = res.stats["evaluations"]
     assert ev["gravity"] == 0 and ev["wind"] == 3 * (F - 1) * 2 and ev["collider_queries"] == 0
     assert res.points[-1, -1, 1] > 0  # the wind pushed it along +y
+
+
+def test_rotated_root_keeps_the_rest_shape():
+    """Rotation invariance: roots held at a rotated placement (not the rest one), the dynamics running
+    (a far collider, no gravity) leave curled strands exactly in their rest shape carried by the root:
+    bending is measured in the parent segment's frame, so a turned head does not bend the hair."""
+    strands = [hard_strands()[0], hard_strands()[4]]
+    rest = np.concatenate(strands)
+    counts = [len(s) for s in strands]
+    F = 6
+    roots, rot = static_roots(rest, counts, F)
+    q, _ = np.linalg.qr(np.random.default_rng(8).normal(size=(3, 3)))
+    q *= np.sign(np.linalg.det(q))
+    rot[:] = q
+    roots = roots + np.array([3.0, -2.0, 1.0])
+    far = Collider("sphere", "/far", {"center": np.array([500.0, 0, 0]), "radius": np.full(F, 1.0)})
+    for clamp in (True, False):
+        res = run(rest, counts, F, 24.0, Material(clamp_root=clamp), Effects(colliders=(far,)), roots, rot)
+        want, _ = twin_carry(rest, counts, roots, rot, 24.0)
+        err = np.abs(res.points - want).max()
+        print(f"clamp {clamp}: rotated rest pose kept to {err:.1e} cm")
+        assert err <= 1e-9

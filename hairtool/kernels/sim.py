@@ -622,7 +622,7 @@ def stretch_rows(x, w, n, rest_len, alpha_s_t, t0x, t0y, t0z, J, C, at):
 
 
 @njit(cache=True, nogil=True, fastmath=FASTMATH)
-def band_solve(x, w, n, rest_len, J, C, at, lam, band, rhs, dx, ng, rpg, off, g0, bw):
+def band_solve(x, w, n, rest_len, J, C, at, lam, band, rhs, dx, wj, ridx, grp, ng, rpg, off, g0, bw):
     """One XPBD iteration over a family of the chain's rows, all at once: rows ``3 k + off + a``
     (a < rpg) of the groups k = g0 .. g0 + ng - 1 (stretch: rpg 1, off 0, g0 0; bending: rpg 2, off 1,
     g0 1; rpg is 1 or 2). Their system (J W J^T + alpha~) dlambda = -C - alpha~ lambda is banded (a row
@@ -636,34 +636,40 @@ def band_solve(x, w, n, rest_len, J, C, at, lam, band, rhs, dx, ng, rpg, off, g0
     # rpg is 1 or 2: group and row within it by shift and mask (integer division is slow)
     sh = 1 if rpg == 2 else 0
     mask = rpg - 1
-    # assembly
+    # each row's index, group and weighted gradient W J (zero for an absent row or a fixed point)
     for q in range(M):
         kq = g0 + (q >> sh)
         r = 3 * kq + off + (q & mask)
+        ridx[q] = r
+        grp[q] = kq
+        act = at[r] >= 0.0
+        for slot in range(3):
+            v = kq - 1 + slot
+            wv = w[v] if (v >= 0 and act) else 0.0
+            wj[q, 3 * slot] = wv * J[r, 3 * slot]
+            wj[q, 3 * slot + 1] = wv * J[r, 3 * slot + 1]
+            wj[q, 3 * slot + 2] = wv * J[r, 3 * slot + 2]
+    # assembly: A[q, q2] = sum over the shared points of (W J)_q . J_q2
+    for q in range(M):
+        r = ridx[q]
+        kq = grp[q]
         for d in range(bw + 1):
             band[q, d] = 0.0
         if at[r] < 0.0:
             band[q, 0] = 1.0
             rhs[q] = 0.0
             continue
-        for d in range(bw + 1):
+        for d in range(min(bw + 1, M - q)):
             q2 = q + d
-            if q2 >= M:
-                break
-            k2 = g0 + (q2 >> sh)
-            r2 = 3 * k2 + off + (q2 & mask)
+            r2 = ridx[q2]
             if at[r2] < 0.0:
                 continue
+            shift = grp[q2] - kq
             acc = 0.0
-            for v in range(max(k2 - 1, 0), kq + 2):
-                wv = w[v]
-                if wv == 0.0:
-                    continue
-                s1 = 3 * (v - kq + 1)
-                s2 = 3 * (v - k2 + 1)
-                acc += wv * (
-                    J[r, s1] * J[r2, s2] + J[r, s1 + 1] * J[r2, s2 + 1] + J[r, s1 + 2] * J[r2, s2 + 2]
-                )
+            for j in range(3 - shift):
+                s1 = 3 * (j + shift)
+                s2 = 3 * j
+                acc += wj[q, s1] * J[r2, s2] + wj[q, s1 + 1] * J[r2, s2 + 1] + wj[q, s1 + 2] * J[r2, s2 + 2]
             band[q, d] = acc
         if not (band[q, 0] > 1e-300):
             # every point of the row is fixed: nothing to solve
@@ -708,19 +714,18 @@ def band_solve(x, w, n, rest_len, J, C, at, lam, band, rhs, dx, ng, rpg, off, g0
         dx[v, 1] = 0.0
         dx[v, 2] = 0.0
     for q in range(M):
-        kq = g0 + (q >> sh)
-        r = 3 * kq + off + (q & mask)
+        r = ridx[q]
         if at[r] < 0.0:
             continue
         dl = rhs[q]
+        kq = grp[q]
         for slot in range(3):
             v = kq - 1 + slot
-            if v < 0 or w[v] == 0.0:
+            if v < 0:
                 continue
-            g = w[v] * dl
-            dx[v, 0] += g * J[r, 3 * slot]
-            dx[v, 1] += g * J[r, 3 * slot + 1]
-            dx[v, 2] += g * J[r, 3 * slot + 2]
+            dx[v, 0] += dl * wj[q, 3 * slot]
+            dx[v, 1] += dl * wj[q, 3 * slot + 1]
+            dx[v, 2] += dl * wj[q, 3 * slot + 2]
     # trust region: no segment turns by more than MAX_TURN radians in one iteration (a linearized step
     # of a large rotation lengthens the segments and overshoots); the step is scaled as a whole
     scale = 1.0
@@ -733,8 +738,7 @@ def band_solve(x, w, n, rest_len, J, C, at, lam, band, rhs, dx, ng, rpg, off, g0
         if move * scale > lim and lim > 0.0:
             scale = lim / move
     for q in range(M):
-        kq = g0 + (q >> sh)
-        r = 3 * kq + off + (q & mask)
+        r = ridx[q]
         if at[r] >= 0.0:
             lam[r] += scale * rhs[q]
     for v in range(n):
@@ -744,7 +748,9 @@ def band_solve(x, w, n, rest_len, J, C, at, lam, band, rhs, dx, ng, rpg, off, g0
 
 
 @njit(cache=True, nogil=True)
-def chain_iteration(x, w, n, rest_len, ploc, alpha_s_t, abend_t, lam, frame, J, C, at, band, rhs, dx):
+def chain_iteration(
+    x, w, n, rest_len, ploc, alpha_s_t, abend_t, lam, frame, J, C, at, band, rhs, dx, wj, ridx, grp
+):
     """One iteration of a chain: its bending rows solved together (banded, half-bandwidth 5), then its
     stretch rows, recomputed at the new positions, solved together (half-bandwidth 2), so that every
     iteration ends on exact (linearized) lengths. frame (6,): segment 0's tangent and normal carried by
@@ -753,9 +759,9 @@ def chain_iteration(x, w, n, rest_len, ploc, alpha_s_t, abend_t, lam, frame, J, 
     t0x, t0y, t0z, n0x, n0y, n0z = frame[0], frame[1], frame[2], frame[3], frame[4], frame[5]
     chain_rows(x, w, n, rest_len, ploc, alpha_s_t, abend_t, lam, t0x, t0y, t0z, n0x, n0y, n0z, J, C, at)
     if n > 2:
-        band_solve(x, w, n, rest_len, J, C, at, lam, band, rhs, dx, n - 2, 2, 1, 1, 5)
+        band_solve(x, w, n, rest_len, J, C, at, lam, band, rhs, dx, wj, ridx, grp, n - 2, 2, 1, 1, 5)
         stretch_rows(x, w, n, rest_len, alpha_s_t, t0x, t0y, t0z, J, C, at)
-    band_solve(x, w, n, rest_len, J, C, at, lam, band, rhs, dx, n - 1, 1, 0, 0, 2)
+    band_solve(x, w, n, rest_len, J, C, at, lam, band, rhs, dx, wj, ridx, grp, n - 1, 1, 0, 0, 2)
 
 
 @njit(cache=True, nogil=True)
@@ -844,6 +850,9 @@ def simulate_part(
         band = np.zeros((N, BAND + 1))
         rhs = np.zeros(N)
         dxs = np.zeros((n, 3))
+        wj = np.zeros((N, 9))
+        ridx = np.zeros(N, np.int64)
+        grp = np.zeros(N, np.int64)
         pen = np.zeros(n)
         contact = np.full(n, -1)
         cnorm = np.zeros((n, 3))
@@ -947,7 +956,24 @@ def simulate_part(
                 for _ in range(n_iter):
                     # bending of the whole strand solved together, then its stretch (exact lengths)
                     chain_iteration(
-                        x, w, n, rest_len, ploc, alpha_s, abend_t, lam, frame, Jr, Cr, atr, band, rhs, dxs
+                        x,
+                        w,
+                        n,
+                        rest_len,
+                        ploc,
+                        alpha_s,
+                        abend_t,
+                        lam,
+                        frame,
+                        Jr,
+                        Cr,
+                        atr,
+                        band,
+                        rhs,
+                        dxs,
+                        wj,
+                        ridx,
+                        grp,
                     )
                     # collisions: project the free points out of every declared collider
                     for k in range(K):
