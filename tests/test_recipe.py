@@ -77,6 +77,20 @@ SPEC_DEFAULTS = {
         }
     ],
     "preview": {"resolution": [960, 540], "samples": 2},
+    "simulate": {
+        "radius": 0.04,
+        "density": 1300.0,
+        "young_modulus": 3000000000.0,
+        "stretch_compliance": 0.0,
+        "bend_compliance_scale": 1.0,
+        "shape_stiffness": 0.0,
+        "damping": 0.5,
+        "friction": 0.3,
+        "substeps": 8,
+        "iterations": 4,
+        "clamp_root": True,
+        "rate": 0.0,
+    },
 }
 
 SPEC_ENUMS = {
