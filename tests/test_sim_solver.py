@@ -137,14 +137,62 @@ def twin_chain_solve(x, w, J, C, at, lam, rest_len, family=None):
     A = (J[rows] * W) @ J[rows].T + np.diag(at[rows])
     dl = np.linalg.solve(A, -C[rows] - at[rows] * lam[rows])
     dx = (W * (J[rows].T @ dl)).reshape(-1, 3)
-    # trust region: no segment turns by more than MAX_TURN in one iteration
+    # trust region (bending rows only): no segment turns by more than MAX_TURN in one iteration
     turn = np.linalg.norm(np.diff(dx, axis=0), axis=1)
-    lim = ks.MAX_TURN * rest_len
+    lim = (ks.MAX_TURN if family == 1 else 0.0) * rest_len
     over = (turn > lim) & (lim > 0)
     scale = min(1.0, (lim[over] / turn[over]).min()) if over.any() else 1.0
     lam = lam.copy()
     lam[rows] += scale * dl
     return x + scale * dx, lam
+
+
+def twin_stretch_sweep(x, w, rl, lam, alpha_t, t0):
+    x = x.copy()
+    lam = lam.copy()
+    prev = np.asarray(t0, float)
+    for k in range(len(x) - 1):
+        u, ln = unit(x[k + 1] - x[k], prev)
+        prev = u
+        if w[k] + w[k + 1] <= 0:
+            continue
+        dl = (-(ln - rl[k]) - alpha_t * lam[3 * k]) / (w[k] + w[k + 1] + alpha_t)
+        lam[3 * k] += dl
+        x[k] -= w[k] * dl * u
+        x[k + 1] += w[k + 1] * dl * u
+    return x, lam
+
+
+def twin_stretch(x, w, rl, ploc, alpha_t, abend, t0, n0, lam):
+    """The stretch stage of an iteration: sweeps, Newton steps kept where they lower the residual,
+    follow-the-leader as the last resort (the kernel's chain_iteration after its bending solve)."""
+
+    def residual(x, lam):
+        J, C, at = twin_chain_rows(x, w, rl, ploc, alpha_t, abend, t0, n0)
+        st = np.flatnonzero((np.arange(len(C)) % 3 == 0) & (at >= 0))
+        r = np.abs(C[st] + at[st] * lam[st]) / np.maximum(rl[st // 3], ks.TINY)
+        return (r.max() if r.size else 0.0), J, C, at
+
+    for _ in range(ks.STRETCH_SWEEPS):
+        x, lam = twin_stretch_sweep(x, w, rl, lam, alpha_t, t0)
+    res, J, C, at = residual(x, lam)
+    for _ in range(ks.STRETCH_NEWTON):
+        if res <= ks.STRETCH_TOL:
+            break
+        xn, ln = twin_chain_solve(x, w, J, C, at, lam, rl, family=0)
+        new, Jn, Cn, atn = residual(xn, ln)
+        if not new < res:
+            xn, ln = twin_stretch_sweep(x, w, rl, lam, alpha_t, t0)
+            new, Jn, Cn, atn = residual(xn, ln)
+        x, lam, res, J, C, at = xn, ln, new, Jn, Cn, atn
+    if res > ks.FTL_TOL and alpha_t == 0.0:
+        x = x.copy()
+        for k in range(len(x) - 1):
+            if w[k + 1] == 0:
+                continue
+            u, _ = unit(x[k + 1] - x[k], t0)
+            x[k + 1] = x[k] + rl[k] * u
+    return x, lam
 
 
 def twin_distance(kind, prm, p):
@@ -306,8 +354,7 @@ def twin_simulate(rest, counts, root_points, root_frames, fps, material, effects
                     if n > 2:
                         J, C, at = twin_chain_rows(x, w, rl, ploc, alpha_t, abend, t0, n0)
                         x, lam = twin_chain_solve(x, w, J, C, at, lam, rl, family=1)
-                    J, C, at = twin_chain_rows(x, w, rl, ploc, alpha_t, abend, t0, n0)
-                    x, lam = twin_chain_solve(x, w, J, C, at, lam, rl, family=0)
+                    x, lam = twin_stretch(x, w, rl, ploc, alpha_t, abend, t0, n0, lam)
                     for k in range(len(kinds)):
                         for i in range(n_fixed, n):
                             d, nrm = distance(k, sf, f, x[i])
@@ -460,7 +507,7 @@ def test_chain_rows_and_solve_twins():
             dense = np.zeros(3 * n + 6)
             dense[3 * (k - 1) + 3 : 3 * (k - 1) + 12] = J[r]
             np.testing.assert_allclose(dense[3:-3], Jd[r], atol=1e-12)
-        for family, args in ((0, (n - 1, 1, 0, 0, 2)), (1, (n - 2, 2, 1, 1, 5))):
+        for family, args in ((0, (n - 1, 1, 0, 0, 2, 0.0)), (1, (n - 2, 2, 1, 1, 5, ks.MAX_TURN))):
             x_k, lam_k = x.copy(), lam.copy()
             scratch = (np.zeros((N, ks.BAND + 1)), np.zeros(N), np.zeros((n, 3)), np.zeros((N, 9)))
             scratch += (np.zeros(N, np.int64), np.zeros(N, np.int64))
@@ -797,8 +844,11 @@ def test_stability_stiff_bending_one_substep():
     assert np.all(np.isfinite(res.points)) and np.all(np.isfinite(res.velocities))
     speed = np.linalg.norm(res.velocities, axis=2).max()
     # the tip of a 10 cm strand turning 90 degrees in 1 s moves at ~16 cm/s; free fall over 1 s ~ 981
-    print(f"stiff bending, one substep: max speed {speed:.1f} cm/s")
+    seg = np.linalg.norm(np.diff(res.points, axis=1), axis=2)[:, np.r_[0:15, 16:31]]
+    stretch = np.abs(seg / (10.0 / 15) - 1).max()
+    print(f"stiff bending, one substep: max speed {speed:.1f} cm/s, max length error {stretch:.1e}")
     assert speed < 2000.0
+    assert stretch <= 1e-3
 
 
 def test_stability_degenerate_guides():

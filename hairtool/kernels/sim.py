@@ -622,13 +622,16 @@ def stretch_rows(x, w, n, rest_len, alpha_s_t, t0x, t0y, t0z, J, C, at):
 
 
 @njit(cache=True, nogil=True, fastmath=FASTMATH)
-def band_solve(x, w, n, rest_len, J, C, at, lam, band, rhs, dx, wj, ridx, grp, ng, rpg, off, g0, bw):
+def band_solve(
+    x, w, n, rest_len, J, C, at, lam, band, rhs, dx, wj, ridx, grp, ng, rpg, off, g0, bw, max_turn
+):
     """One XPBD iteration over a family of the chain's rows, all at once: rows ``3 k + off + a``
     (a < rpg) of the groups k = g0 .. g0 + ng - 1 (stretch: rpg 1, off 0, g0 0; bending: rpg 2, off 1,
     g0 1; rpg is 1 or 2). Their system (J W J^T + alpha~) dlambda = -C - alpha~ lambda is banded (a row
     of group k touches points k - 1 .. k + 1; half-bandwidth ``bw``: 2 for stretch, 5 for bending) and
     solved by Cholesky in band storage (band[q, d] = A[q, q + d]); then lambda += dlambda, x += W J^T dlambda,
-    the step scaled so no segment turns by more than MAX_TURN (a trust region). Absent rows (at < 0)
+    the step scaled so no segment turns by more than ``max_turn`` (a trust region for the bending rows;
+    0: none, for the stretch rows, whose linearized step is a projection). Absent rows (at < 0)
     and rows whose points are all fixed are identity rows with a zero right-hand side; a pivot that
     rounding makes non-positive is floored at 1e-12 of its diagonal (a singular configuration stays
     finite)."""
@@ -734,7 +737,7 @@ def band_solve(x, w, n, rest_len, J, C, at, lam, band, rhs, dx, wj, ridx, grp, n
         ddy = dx[k + 1, 1] - dx[k, 1]
         ddz = dx[k + 1, 2] - dx[k, 2]
         move = math.sqrt(ddx * ddx + ddy * ddy + ddz * ddz)
-        lim = MAX_TURN * rest_len[k]
+        lim = max_turn * rest_len[k]
         if move * scale > lim and lim > 0.0:
             scale = lim / move
     for q in range(M):
@@ -748,20 +751,115 @@ def band_solve(x, w, n, rest_len, J, C, at, lam, band, rhs, dx, wj, ridx, grp, n
 
 
 @njit(cache=True, nogil=True)
+def stretch_sweep(x, w, n, rest_len, lam, alpha_s_t, t0x, t0y, t0z):
+    """One Gauss-Seidel sweep, root to tip, of the stretch constraints, each solved exactly on its own
+    (the XPBD update of one distance: dlambda = (-C - alpha~ lambda) / (w_k + w_k+1 + alpha~) along the
+    segment). Robust from far (a substep's fall longer than a segment), where the Newton step of the
+    whole chain would overshoot; the Newton steps that follow then converge."""
+    px, py, pz = t0x, t0y, t0z
+    for k in range(n - 1):
+        ws = w[k] + w[k + 1]
+        ux, uy, uz, ln = unit_or(
+            x[k + 1, 0] - x[k, 0], x[k + 1, 1] - x[k, 1], x[k + 1, 2] - x[k, 2], px, py, pz
+        )
+        px, py, pz = ux, uy, uz
+        if ws <= 0.0:
+            continue
+        r = 3 * k
+        dl = (-(ln - rest_len[k]) - alpha_s_t * lam[r]) / (ws + alpha_s_t)
+        lam[r] += dl
+        a = w[k] * dl
+        b = w[k + 1] * dl
+        x[k, 0] -= a * ux
+        x[k, 1] -= a * uy
+        x[k, 2] -= a * uz
+        x[k + 1, 0] += b * ux
+        x[k + 1, 1] += b * uy
+        x[k + 1, 2] += b * uz
+
+
+#: Gauss-Seidel sweeps of the stretch constraints before the Newton steps in every iteration.
+STRETCH_SWEEPS = 2
+#: Newton steps of the stretch rows per iteration at most, and the relative residual that ends them:
+#: the stretch of the whole strand is solved to this precision every iteration (a linearized step of a
+#: large move, a substep's fall longer than a segment, leaves a length error the next step removes).
+STRETCH_NEWTON = 8
+STRETCH_TOL = 1e-9
+#: Relative length error left after the Newton steps above which an inextensible strand is put
+#: back to its lengths by follow-the-leader.
+FTL_TOL = 1e-4
+
+
+@njit(cache=True, nogil=True)
+def stretch_residual(n, rest_len, C, at, lam):
+    """The largest XPBD residual |C + alpha~ lambda| of the stretch rows, relative to the segment."""
+    worst = 0.0
+    for k in range(n - 1):
+        r = 3 * k
+        if at[r] >= 0.0:
+            e = abs(C[r] + at[r] * lam[r]) / max(rest_len[k], TINY)
+            if e > worst:
+                worst = e
+    return worst
+
+
+@njit(cache=True, nogil=True)
 def chain_iteration(
-    x, w, n, rest_len, ploc, alpha_s_t, abend_t, lam, frame, J, C, at, band, rhs, dx, wj, ridx, grp
+    x, w, n, rest_len, ploc, alpha_s_t, abend_t, lam, frame, J, C, at, band, rhs, dx, wj, ridx, grp, xs, ls
 ):
     """One iteration of a chain: its bending rows solved together (banded, half-bandwidth 5), then its
-    stretch rows, recomputed at the new positions, solved together (half-bandwidth 2), so that every
-    iteration ends on exact (linearized) lengths. frame (6,): segment 0's tangent and normal carried by
-    the root. Stretch and bending are coupled only through this alternation (their rows are nearly
-    orthogonal)."""
+    stretch rows solved together (half-bandwidth 2) by Newton steps at the new positions until their
+    XPBD residual |C + alpha~ lambda| is below STRETCH_TOL of the segment (at most STRETCH_NEWTON), so
+    every iteration ends on exact lengths (inextensible) or the exact compliant balance. frame (6,):
+    segment 0's tangent and normal carried by the root. Stretch and bending are coupled through this
+    alternation (their rows are nearly orthogonal). Returns the Newton steps taken."""
     t0x, t0y, t0z, n0x, n0y, n0z = frame[0], frame[1], frame[2], frame[3], frame[4], frame[5]
     chain_rows(x, w, n, rest_len, ploc, alpha_s_t, abend_t, lam, t0x, t0y, t0z, n0x, n0y, n0z, J, C, at)
     if n > 2:
-        band_solve(x, w, n, rest_len, J, C, at, lam, band, rhs, dx, wj, ridx, grp, n - 2, 2, 1, 1, 5)
+        band_solve(
+            x, w, n, rest_len, J, C, at, lam, band, rhs, dx, wj, ridx, grp, n - 2, 2, 1, 1, 5, MAX_TURN
+        )
+    for _ in range(STRETCH_SWEEPS):
+        stretch_sweep(x, w, n, rest_len, lam, alpha_s_t, t0x, t0y, t0z)
+    stretch_rows(x, w, n, rest_len, alpha_s_t, t0x, t0y, t0z, J, C, at)
+    res = stretch_residual(n, rest_len, C, at, lam)
+    steps = 0
+    for _ in range(STRETCH_NEWTON):
+        if res <= STRETCH_TOL:
+            break
+        # a Newton step of the whole chain, kept only where it lowers the residual (else a sweep)
+        for v in range(n):
+            xs[v, 0], xs[v, 1], xs[v, 2] = x[v, 0], x[v, 1], x[v, 2]
+        for r in range(3 * (n - 1)):
+            ls[r] = lam[r]
+        band_solve(x, w, n, rest_len, J, C, at, lam, band, rhs, dx, wj, ridx, grp, n - 1, 1, 0, 0, 2, 0.0)
+        steps += 1
         stretch_rows(x, w, n, rest_len, alpha_s_t, t0x, t0y, t0z, J, C, at)
-    band_solve(x, w, n, rest_len, J, C, at, lam, band, rhs, dx, wj, ridx, grp, n - 1, 1, 0, 0, 2)
+        new = stretch_residual(n, rest_len, C, at, lam)
+        if not (new < res):
+            for v in range(n):
+                x[v, 0], x[v, 1], x[v, 2] = xs[v, 0], xs[v, 1], xs[v, 2]
+            for r in range(3 * (n - 1)):
+                lam[r] = ls[r]
+            stretch_sweep(x, w, n, rest_len, lam, alpha_s_t, t0x, t0y, t0z)
+            stretch_rows(x, w, n, rest_len, alpha_s_t, t0x, t0y, t0z, J, C, at)
+            new = stretch_residual(n, rest_len, C, at, lam)
+        res = new
+    if res > FTL_TOL and alpha_s_t == 0.0:
+        # last resort (a step far beyond the linearization, e.g. one substep at 24 fps under a fall longer
+        # than a segment): follow-the-leader from the root, each free point put at its rest length
+        # along its segment; exact lengths, at the price of momentum in that substep
+        for k in range(n - 1):
+            if w[k + 1] == 0.0:
+                continue
+            ux, uy, uz, _ = unit_or(
+                x[k + 1, 0] - x[k, 0], x[k + 1, 1] - x[k, 1], x[k + 1, 2] - x[k, 2], t0x, t0y, t0z
+            )
+            x[k + 1, 0] = x[k, 0] + rest_len[k] * ux
+            x[k + 1, 1] = x[k, 1] + rest_len[k] * uy
+            x[k + 1, 2] = x[k, 2] + rest_len[k] * uz
+        steps += 1000
+    return steps
 
 
 @njit(cache=True, nogil=True)
@@ -853,6 +951,8 @@ def simulate_part(
         wj = np.zeros((N, 9))
         ridx = np.zeros(N, np.int64)
         grp = np.zeros(N, np.int64)
+        xsave = np.zeros((n, 3))
+        lsave = np.zeros(N)
         pen = np.zeros(n)
         contact = np.full(n, -1)
         cnorm = np.zeros((n, 3))
@@ -974,6 +1074,8 @@ def simulate_part(
                         wj,
                         ridx,
                         grp,
+                        xsave,
+                        lsave,
                     )
                     # collisions: project the free points out of every declared collider
                     for k in range(K):
