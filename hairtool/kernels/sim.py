@@ -778,13 +778,14 @@ def stretch_sweep(x, w, n, rest_len, lam, alpha_s_t, t0x, t0y, t0z):
         x[k + 1, 2] += b * uz
 
 
-#: Gauss-Seidel sweeps of the stretch constraints before the Newton steps in every iteration.
-STRETCH_SWEEPS = 2
+#: Gauss-Seidel sweeps of the stretch constraints before the Newton steps in every iteration (0: a
+#: sweep runs only where a Newton step is rejected).
+STRETCH_SWEEPS = 1
 #: Newton steps of the stretch rows per iteration at most, and the relative residual that ends them:
 #: the stretch of the whole strand is solved to this precision every iteration (a linearized step of a
 #: large move, a substep's fall longer than a segment, leaves a length error the next step removes).
-STRETCH_NEWTON = 8
-STRETCH_TOL = 1e-9
+STRETCH_NEWTON = 3
+STRETCH_TOL = 1e-7
 #: Relative length error left after the Newton steps above which an inextensible strand is put
 #: back to its lengths by follow-the-leader.
 FTL_TOL = 1e-4
