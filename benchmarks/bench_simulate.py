@@ -105,8 +105,8 @@ def child(num_guides: int, substeps: int, iterations: int, repeat: int) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--sizes", default="166,10000")
-    ap.add_argument("--substeps", type=int, default=1)
-    ap.add_argument("--iterations", type=int, default=1)
+    ap.add_argument("--substeps", type=int, default=4, help="default: the recipe's default")
+    ap.add_argument("--iterations", type=int, default=1, help="default: the recipe's default")
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--child", type=int, default=0, help=argparse.SUPPRESS)
     args = ap.parse_args()

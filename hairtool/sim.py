@@ -32,8 +32,8 @@ class Material:
     )
     damping: float = 0.5  # velocity damping, 1/s (v *= exp(-damping dt))
     friction: float = 0.3  # Coulomb friction coefficient at colliders
-    substeps: int = 8  # substeps per output frame (used where ``rate`` is 0)
-    iterations: int = 4  # constraint iterations per substep
+    substeps: int = 4  # substeps per output frame (used where ``rate`` is 0)
+    iterations: int = 1  # constraint iterations per substep
     clamp_root: bool = True  # the second point follows the root frame too (a clamped rod); False: pinned
     rate: float = 0.0  # substeps per second; > 0 fixes the internal step in seconds whatever the output
     # frame rate (substeps per frame = max(1, round(rate / fps)), so 24, 30 and 60 fps agree); 0: ``substeps``
