@@ -157,13 +157,16 @@ def start(command: str) -> subprocess.Popen | None:
     entries = load(command)
     if not entries or not cold(entries):
         return None
-    folder = tempfile.mkdtemp(prefix="hairtool-prefetch-")
-    log = os.environ.get("HAIRTOOL_PREFETCH_LOG")  # (the tests: the child's counts)
-    with open(log or os.devnull, "a") as out:
-        child = subprocess.Popen(
-            [sys.executable, "-m", "hairtool.prefetch", "--compile", command, folder],
-            stdin=subprocess.DEVNULL, stdout=out, stderr=out,
-        )  # fmt: skip
+    try:  # a full /tmp or no way to start a process: the command compiles alone, as it would
+        folder = tempfile.mkdtemp(prefix="hairtool-prefetch-")
+        log = os.environ.get("HAIRTOOL_PREFETCH_LOG")  # (the tests: the child's counts)
+        with open(log or os.devnull, "a") as out:
+            child = subprocess.Popen(
+                [sys.executable, "-m", "hairtool.prefetch", "--compile", command, folder],
+                stdin=subprocess.DEVNULL, stdout=out, stderr=out,
+            )  # fmt: skip
+    except OSError:
+        return None
     _children.append(child)
     atexit.register(stop, folder)
     index = {_key(d.py_func.__module__, d.py_func.__name__, a): i for i, (d, a) in enumerate(entries)}

@@ -107,3 +107,21 @@ def sample_bake_points(tmp_path):
     out = tmp_path / "warm.usdc"
     bake(SAMPLE, out, recipe_path=RECIPE)
     return _hair_points(out)
+
+
+def test_a_child_that_cannot_start_leaves_the_command_alone(monkeypatch):
+    """A cold cache but no temporary folder (a full /tmp): no child, no error; the command compiles alone."""
+    if len(os.sched_getaffinity(0)) < 2:
+        pytest.skip("one core: no child is ever started")
+    tried = []
+
+    def full(*args, **kwargs):
+        tried.append(True)
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.delenv("HAIRTOOL_PREFETCH", raising=False)
+    monkeypatch.setattr(prefetch, "_children", [])
+    monkeypatch.setattr(prefetch, "cold", lambda entries: True)
+    monkeypatch.setattr(prefetch.tempfile, "mkdtemp", full)
+    assert prefetch.start("bake") is None
+    assert tried and not prefetch._children
