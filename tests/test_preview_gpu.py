@@ -92,7 +92,7 @@ def test_device_functions_are_compiled_from_the_cpu_helpers():
         "shade_mesh_sample": raster_hair.shade_mesh_sample,
         "pcf_visibility": shadow.pcf_visibility,
         "hash_u01": shade.hash_u01,
-        "shade_hair": shade.shade_hair,
+        "shade_strand_vertices": shade.shade_strand_vertices,  # (shade_hair and the eye vector inside it)
     }
     for name, cpu in shared.items():
         assert code(getattr(K, name)) is cpu.py_func.__code__, name

@@ -92,8 +92,7 @@ shade_hair_fragment = device(_rh.shade_hair_fragment)
 shade_mesh_sample = device(_rh.shade_mesh_sample)
 pcf_visibility = device(_sd.pcf_visibility)
 hash_u01 = device(_sh.hash_u01)
-shade_hair = device(_sh.shade_hair)
-eye_vector = device(_sh._eye_vector)
+shade_strand_vertices = device(_sh.shade_strand_vertices)
 
 KERNEL = {"cache": True}
 
@@ -186,36 +185,10 @@ def vertex_colors_kernel(
     if c >= offsets.shape[0] - 1:
         return
     light_vis = cuda.local.array(MAX_LIGHTS, np.float64)
-    num_lights = lights.shape[0]
-    jitter = bias[c] if len(bias) else 0.0
-    for i in range(offsets[c], offsets[c + 1]):
-        px, py, pz = points[i, 0], points[i, 1], points[i, 2]
-        vx, vy, vz = eye_vector(eye, persp, px, py, pz)
-        for k in range(num_lights):
-            slot = int(lights[k, L_SLOT])
-            light_vis[k] = vis[i, slot] if slot >= 0 else 1.0
-        ci = np.int64(i) if color_per_vertex else np.int64(c)
-        r, g, b = shade_hair(
-            px,
-            py,
-            pz,
-            tangents[i, 0],
-            tangents[i, 1],
-            tangents[i, 2],
-            vx,
-            vy,
-            vz,
-            colors[ci, 0],
-            colors[ci, 1],
-            colors[ci, 2],
-            light_vis,
-            jitter,
-            lights,
-            material,
-        )
-        out[i, 0] = r
-        out[i, 1] = g
-        out[i, 2] = b
+    shade_strand_vertices(
+        c, points, tangents, offsets, colors, color_per_vertex, vis, bias, eye, persp, lights, material,
+        light_vis, out,
+    )  # fmt: skip
 
 
 # ---------------------------------------------------------------------------------------- binning

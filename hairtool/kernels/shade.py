@@ -324,6 +324,30 @@ def _eye_vector(eye, persp, px, py, pz):
     return vx, vy, vz
 
 
+@njit(**INLINE)
+def shade_strand_vertices(
+    c, points, tangents, offsets, colors, color_per_vertex, vis, bias, eye, persp, lights, material,
+    light_vis, out,
+):  # fmt: skip
+    """The shaded colour of every vertex of strand ``c`` into ``out`` (the k-buffer tail's colours):
+    one body for the CPU kernel and the GPU's (``light_vis``: a scratch row of MAX_LIGHTS)."""
+    jitter = bias[c] if len(bias) else 0.0
+    for i in range(offsets[c], offsets[c + 1]):
+        px, py, pz = points[i, 0], points[i, 1], points[i, 2]
+        vx, vy, vz = _eye_vector(eye, persp, px, py, pz)
+        for k in range(lights.shape[0]):
+            slot = int(lights[k, L_SLOT])
+            light_vis[k] = vis[i, slot] if slot >= 0 else 1.0
+        ci = np.int64(i) if color_per_vertex else np.int64(c)
+        r, g, b = shade_hair(
+            px, py, pz, tangents[i, 0], tangents[i, 1], tangents[i, 2], vx, vy, vz,
+            colors[ci, 0], colors[ci, 1], colors[ci, 2], light_vis, jitter, lights, material,
+        )  # fmt: skip
+        out[i, 0] = r
+        out[i, 1] = g
+        out[i, 2] = b
+
+
 @njit(**RANGE)
 def _vertex_colors_kernel_part(
     start,
@@ -346,38 +370,11 @@ def _vertex_colors_kernel_part(
     """Serial part of :func:`vertex_colors_kernel`: its items (c) ``start:stop``; ``worker``
     indexes per-thread scratch (:func:`hairtool.kernels.threads.parallel_range`)."""
 
-    num_lights = lights.shape[0]
     for c in range(start, stop):
-        light_vis = scratch[worker]
-        jitter = bias[c] if len(bias) else 0.0
-        for i in range(offsets[c], offsets[c + 1]):
-            px, py, pz = points[i, 0], points[i, 1], points[i, 2]
-            vx, vy, vz = _eye_vector(eye, persp, px, py, pz)
-            for k in range(num_lights):
-                slot = int(lights[k, L_SLOT])
-                light_vis[k] = vis[i, slot] if slot >= 0 else 1.0
-            ci = np.int64(i) if color_per_vertex else np.int64(c)
-            r, g, b = shade_hair(
-                px,
-                py,
-                pz,
-                tangents[i, 0],
-                tangents[i, 1],
-                tangents[i, 2],
-                vx,
-                vy,
-                vz,
-                colors[ci, 0],
-                colors[ci, 1],
-                colors[ci, 2],
-                light_vis,
-                jitter,
-                lights,
-                material,
-            )
-            out[i, 0] = r
-            out[i, 1] = g
-            out[i, 2] = b
+        shade_strand_vertices(
+            c, points, tangents, offsets, colors, color_per_vertex, vis, bias, eye, persp, lights, material,
+            scratch[worker], out,
+        )  # fmt: skip
 
 
 def vertex_colors_kernel(
