@@ -8,8 +8,8 @@ alpha-to-coverage thresholds, shading (``shade_hair_fragment``, ``shade_mesh_sam
 parallel structure:
 
 - one thread per hair segment (its run of ``RUN_SEGMENTS`` binned first: ``bin_runs_kernel`` keeps the
-  runs whose screen box touches the image, with the CPU's ``run_bounds`` / ``tile_box``), one thread
-  per triangle, one per pixel for the resolve;
+  runs whose screen box touches the image, with the CPU's ``segment_bounds`` / ``tile_box``), one block
+  per triangle (its threads over the samples of its box), one thread per pixel for the resolve;
 - **alpha to coverage**: a visibility buffer of one uint64 per sample, ``depth bits << 32 | id``
   (:func:`~hairtool.kernels.cuda_shared.pack_key`), settled by ``cuda.atomic.min``: the nearest fragment
   that passes its coverage threshold, whatever the order threads run in. Triangles have ids
@@ -84,7 +84,8 @@ thin_param = device(_rh.thin_param)
 depth_key = device(_rh.depth_key)
 key_depth = device(_rh.key_depth)
 coverage_passes = device(_rh._coverage_passes)
-run_bounds = device(_rh.run_bounds)
+segment_bounds = device(_rh.segment_bounds)
+run_ok = device(_rh.run_ok)
 tile_box = device(_rh.tile_box)
 
 triangle_sample = device(_rh.triangle_sample)
@@ -192,87 +193,168 @@ def vertex_colors_kernel(
 
 
 # ---------------------------------------------------------------------------------------- binning
+#: Threads per block of ``bin_runs_kernel`` (its shared memory holds one box per thread).
+BIN_BLOCK = 256
+
+
 @cuda.jit(**KERNEL)
 def bin_runs_kernel(
-    runs, screen, points, widths, clip, depth_row, view, tile_samples, ntx, nty, box, counters, visible
+    runs,
+    run_segments,
+    screen,
+    points,
+    widths,
+    clip,
+    depth_row,
+    view,
+    tile_samples,
+    ntx,
+    nty,
+    box,
+    counters,
+    visible,
 ):
     """Each run's tile box (``run_bounds`` + ``tile_box``, as ``run_tiles_kernel``); the runs that touch
     the image are listed in ``visible`` (counters[0] of them, in no particular order) and counters[1]
-    adds up their tile entries (the CPU's ``tile_run_entries``)."""
-    r = cuda.grid(1)
-    if r >= runs.shape[0]:
-        return
-    ok, lo_x, lo_y, hi_x, hi_y = run_bounds(r, runs, screen, points, widths, clip, depth_row, view, True)
-    if ok == 0.0:
-        box[r, 0] = -1
-        return
-    tile_box(lo_x, lo_y, hi_x, hi_y, view, tile_samples, ntx, nty, box, r)
-    if box[r, 0] < 0:
-        return
-    slot = cuda.atomic.add(counters, 0, 1)
-    visible[slot] = r
-    cuda.atomic.add(counters, 1, (box[r, 2] - box[r, 0] + 1) * (box[r, 3] - box[r, 1] + 1))
+    adds up their tile entries (the CPU's ``tile_run_entries``).
+
+    One thread per segment slot (run r, segment j < run_segments; the block size a multiple of
+    run_segments, at most BIN_BLOCK): each lane's ``segment_bounds`` goes to shared memory and the
+    run's first lane folds its run's (min and max are exact in any order: the CPU's box, bit for bit).
+    Adjacent lanes read adjacent vertices."""
+    i = cuda.grid(1)
+    t = cuda.threadIdx.x
+    r = i // run_segments
+    j = i - r * run_segments
+    lo_x = np.inf
+    lo_y = np.inf
+    hi_x = -np.inf
+    hi_y = -np.inf
+    if r < runs.shape[0] and j < runs[r, 2]:
+        lo_x, lo_y, hi_x, hi_y = segment_bounds(
+            runs[r, 1] + j, screen, points, widths, clip, depth_row, view, True
+        )
+    part = cuda.shared.array((4, BIN_BLOCK), np.float64)
+    part[0, t] = lo_x
+    part[1, t] = lo_y
+    part[2, t] = hi_x
+    part[3, t] = hi_y
+    cuda.syncthreads()  # every thread of the block gets here (no return above)
+    # the block's visible runs and tile entries are counted in shared memory and added to the
+    # global counters once per block (one atomic per run on one address serialized: 0.6 ms)
+    tally = cuda.shared.array(3, np.int64)
+    if t == 0:
+        tally[0] = 0
+        tally[1] = 0
+    cuda.syncthreads()
+    local = np.int64(-1)
+    if j == 0 and r < runs.shape[0]:
+        for q in range(t + 1, t + run_segments):
+            lo_x = min(lo_x, part[0, q])
+            lo_y = min(lo_y, part[1, q])
+            hi_x = max(hi_x, part[2, q])
+            hi_y = max(hi_y, part[3, q])
+        if run_ok(lo_x, lo_y, hi_x, hi_y) == 0.0:
+            box[r, 0] = -1
+        else:
+            tile_box(lo_x, lo_y, hi_x, hi_y, view, tile_samples, ntx, nty, box, r)
+            if box[r, 0] >= 0:
+                local = cuda.atomic.add(tally, 0, 1)
+                cuda.atomic.add(tally, 1, (box[r, 2] - box[r, 0] + 1) * (box[r, 3] - box[r, 1] + 1))
+    cuda.syncthreads()
+    if t == 0:
+        tally[2] = cuda.atomic.add(counters, 0, tally[0])
+        cuda.atomic.add(counters, 1, tally[1])
+    cuda.syncthreads()
+    if local >= 0:
+        visible[tally[2] + local] = r
 
 
 # ---------------------------------------------------------------------------------------- triangles
-@cuda.jit(**KERNEL)
-def triangles_kernel(tri_screen, persp, id_base, vbuf):
-    """Nearest triangle per sample into the visibility buffer vbuf (Hs, Ws) uint64 (key id
-    id_base + f); inclusive, watertight edges as ``raster_triangles_in_tile``."""
-    f = cuda.grid(1)
-    if f >= tri_screen.shape[0]:
-        return
-    height, width = vbuf.shape
+#: Threads per block of the triangle kernels: one block per triangle, its threads stride over the
+#: samples of its screen box (a head's triangles cover hundreds to thousands of samples each, so one
+#: thread per triangle left most of the GPU idle: 1.4 ms for 4k triangles at 2048^2 samples).
+TRI_THREADS = 128
+
+
+@cuda.jit(device=True)
+def _triangle_box(tri_screen, f, width, height):
+    """The corners, 1 / twice the signed area and the sample box (lo_x, lo_y, columns, rows) of
+    triangle f, as ``raster_triangles_in_tile`` computes them; columns 0 for a degenerate one."""
     ax, ay, az = tri_screen[f, 0, 0], tri_screen[f, 0, 1], tri_screen[f, 0, 2]
     bx, by, bz = tri_screen[f, 1, 0], tri_screen[f, 1, 1], tri_screen[f, 1, 2]
     cx, cy, cz = tri_screen[f, 2, 0], tri_screen[f, 2, 1], tri_screen[f, 2, 2]
     area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
-    if not (area != 0.0 and area == area):
+    inv_area = 0.0
+    lo_x = 0
+    lo_y = 0
+    cols = 0
+    rows = 0
+    if area != 0.0 and area == area:
+        inv_area = 1.0 / area
+        lo_x = max(0, int(math.ceil(min(ax, min(bx, cx)) - 0.5)))
+        hi_x = min(width - 1, int(math.floor(max(ax, max(bx, cx)) - 0.5)))
+        lo_y = max(0, int(math.ceil(min(ay, min(by, cy)) - 0.5)))
+        hi_y = min(height - 1, int(math.floor(max(ay, max(by, cy)) - 0.5)))
+        cols = max(0, hi_x - lo_x + 1)
+        rows = max(0, hi_y - lo_y + 1)
+    return ax, ay, az, bx, by, bz, cx, cy, cz, inv_area, lo_x, lo_y, cols, rows
+
+
+@cuda.jit(**KERNEL)
+def triangles_kernel(tri_screen, persp, id_base, vbuf):
+    """Nearest triangle per sample into the visibility buffer vbuf (Hs, Ws) uint64 (key id
+    id_base + f); inclusive, watertight edges as ``raster_triangles_in_tile``. One block per
+    triangle (launch [F, TRI_THREADS])."""
+    f = cuda.blockIdx.x
+    if f >= tri_screen.shape[0]:
         return
-    inv_area = 1.0 / area
-    lo_x = max(0, int(math.ceil(min(ax, min(bx, cx)) - 0.5)))
-    hi_x = min(width - 1, int(math.floor(max(ax, max(bx, cx)) - 0.5)))
-    lo_y = max(0, int(math.ceil(min(ay, min(by, cy)) - 0.5)))
-    hi_y = min(height - 1, int(math.floor(max(ay, max(by, cy)) - 0.5)))
-    for iy in range(lo_y, hi_y + 1):
-        for ix in range(lo_x, hi_x + 1):
-            inside, z, _b1, _b2 = triangle_sample(
-                ax, ay, az, bx, by, bz, cx, cy, cz, inv_area, ix + 0.5, iy + 0.5, persp
-            )
-            if inside != 0.0:
-                key = pack_key(z, id_base + f)
-                if key < vbuf[iy, ix]:
-                    cuda.atomic.min(vbuf, (iy, ix), key)
+    height, width = vbuf.shape
+    ax, ay, az, bx, by, bz, cx, cy, cz, inv_area, lo_x, lo_y, cols, rows = _triangle_box(
+        tri_screen, f, width, height
+    )
+    total = cols * rows
+    idx = cuda.threadIdx.x
+    while idx < total:
+        dy = idx // cols
+        iy = lo_y + dy
+        ix = lo_x + idx - dy * cols
+        inside, z, _b1, _b2 = triangle_sample(
+            ax, ay, az, bx, by, bz, cx, cy, cz, inv_area, ix + 0.5, iy + 0.5, persp
+        )
+        if inside != 0.0:
+            key = pack_key(z, id_base + f)
+            if key < vbuf[iy, ix]:
+                cuda.atomic.min(vbuf, (iy, ix), key)
+        idx += cuda.blockDim.x
 
 
 @cuda.jit(**KERNEL)
 def shadow_triangles_kernel(tri_screen, persp, smap_bits, slot):
-    """Nearest depth per texel of the triangles into shadow map ``slot`` (float32 bits, int32)."""
-    f = cuda.grid(1)
+    """Nearest depth per texel of the triangles into shadow map ``slot`` (float32 bits, int32). One
+    block per triangle (launch [F, TRI_THREADS])."""
+    f = cuda.blockIdx.x
     if f >= tri_screen.shape[0]:
         return
     height = smap_bits.shape[1]
     width = smap_bits.shape[2]
-    ax, ay, az = tri_screen[f, 0, 0], tri_screen[f, 0, 1], tri_screen[f, 0, 2]
-    bx, by, bz = tri_screen[f, 1, 0], tri_screen[f, 1, 1], tri_screen[f, 1, 2]
-    cx, cy, cz = tri_screen[f, 2, 0], tri_screen[f, 2, 1], tri_screen[f, 2, 2]
-    area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
-    if not (area != 0.0 and area == area):
-        return
-    inv_area = 1.0 / area
-    lo_x = max(0, int(math.ceil(min(ax, min(bx, cx)) - 0.5)))
-    hi_x = min(width - 1, int(math.floor(max(ax, max(bx, cx)) - 0.5)))
-    lo_y = max(0, int(math.ceil(min(ay, min(by, cy)) - 0.5)))
-    hi_y = min(height - 1, int(math.floor(max(ay, max(by, cy)) - 0.5)))
-    for iy in range(lo_y, hi_y + 1):
-        for ix in range(lo_x, hi_x + 1):
-            inside, z, _b1, _b2 = triangle_sample(
-                ax, ay, az, bx, by, bz, cx, cy, cz, inv_area, ix + 0.5, iy + 0.5, persp
-            )
-            if inside != 0.0:
-                bits = float_bits(z)
-                if bits < smap_bits[slot, iy, ix]:
-                    cuda.atomic.min(smap_bits, (slot, iy, ix), bits)
+    ax, ay, az, bx, by, bz, cx, cy, cz, inv_area, lo_x, lo_y, cols, rows = _triangle_box(
+        tri_screen, f, width, height
+    )
+    total = cols * rows
+    idx = cuda.threadIdx.x
+    while idx < total:
+        dy = idx // cols
+        iy = lo_y + dy
+        ix = lo_x + idx - dy * cols
+        inside, z, _b1, _b2 = triangle_sample(
+            ax, ay, az, bx, by, bz, cx, cy, cz, inv_area, ix + 0.5, iy + 0.5, persp
+        )
+        if inside != 0.0:
+            bits = float_bits(z)
+            if bits < smap_bits[slot, iy, ix]:
+                cuda.atomic.min(smap_bits, (slot, iy, ix), bits)
+        idx += cuda.blockDim.x
 
 
 # ---------------------------------------------------------------------------------------- shadow maps
@@ -429,7 +511,12 @@ def _hair_fragment(
     if vkey >= mesh_buf[iy, ix]:  # behind (or at) the opaque mesh of this sample
         return
     kcap = kbuf.shape[2]
+    # the k slots are sorted at every moment (a slot only takes a key no smaller than the one before
+    # it holds), and only decrease: a key at or past the last slot is behind k others, for good
+    last_key = kbuf[iy, ix, kcap - 1]
     if phase == 1:
+        if vkey >= last_key:
+            return
         # the k smallest keys stay sorted: each slot keeps the smaller, the larger moves on
         v = vkey
         for q in range(kcap):
@@ -440,11 +527,12 @@ def _hair_fragment(
                 if old > v:
                     v = old
         return
-    for q in range(kcap):
-        if kbuf[iy, ix, q] == vkey:
-            frag_a[iy, ix, q] = alpha
-            frag_u[iy, ix, q] = u
-            return
+    if vkey <= last_key:
+        for q in range(kcap):
+            if kbuf[iy, ix, q] == vkey:
+                frag_a[iy, ix, q] = alpha
+                frag_u[iy, ix, q] = u
+                return
     # not among the k nearest: into the tail (alpha-weighted vertex colour, alpha, and -log of the
     # transmittance, in fixed point: integer sums do not depend on the order threads add them in)
     for ch in range(3):

@@ -280,6 +280,28 @@ def param_at(t, z, iz1, ta, tb, persp):
 
 # ---------------------------------------------------------------------------------------- binning
 @njit(**INLINE)
+def segment_bounds(a, screen, points, widths, clip, depth_row, view, analytic):
+    """(lo_x, lo_y, hi_x, hi_y): the box (samples) that the segment from vertex a can cover, or
+    (inf, inf, -inf, -inf) when nothing of it is visible (the identity of the min/max that
+    :func:`run_bounds` folds these with, on the CPU one segment after another, on the GPU as a
+    warp reduction)."""
+    ok, x0, y0, _z0, w0, x1, y1, _z1, w1, _ta, _tb = segment_screen(
+        a, screen, points, widths, clip, depth_row, view
+    )
+    lo_x = np.inf
+    lo_y = np.inf
+    hi_x = -np.inf
+    hi_y = -np.inf
+    if ok != 0.0:
+        h = footprint_half_width(w0, w1, analytic)
+        lo_x = min(x0, x1) - h
+        hi_x = max(x0, x1) + h
+        lo_y = min(y0, y1) - h
+        hi_y = max(y0, y1) + h
+    return lo_x, lo_y, hi_x, hi_y
+
+
+@njit(**INLINE)
 def run_bounds(r, runs, screen, points, widths, clip, depth_row, view, analytic):
     """(ok, lo_x, lo_y, hi_x, hi_y): the box (samples) that run r's visible segments can cover (ok 1.0)."""
     lo_x = np.inf
@@ -287,18 +309,20 @@ def run_bounds(r, runs, screen, points, widths, clip, depth_row, view, analytic)
     hi_x = -np.inf
     hi_y = -np.inf
     for a in range(runs[r, 1], runs[r, 1] + runs[r, 2]):
-        ok, x0, y0, _z0, w0, x1, y1, _z1, w1, _ta, _tb = segment_screen(
-            a, screen, points, widths, clip, depth_row, view
+        s_lo_x, s_lo_y, s_hi_x, s_hi_y = segment_bounds(
+            a, screen, points, widths, clip, depth_row, view, analytic
         )
-        if ok == 0.0:
-            continue
-        h = footprint_half_width(w0, w1, analytic)
-        lo_x = min(lo_x, min(x0, x1) - h)
-        hi_x = max(hi_x, max(x0, x1) + h)
-        lo_y = min(lo_y, min(y0, y1) - h)
-        hi_y = max(hi_y, max(y0, y1) + h)
-    ok = 1.0 if (lo_x <= hi_x and lo_y <= hi_y) else 0.0  # 0 for no visible segment (and for NaN)
-    return ok, lo_x, lo_y, hi_x, hi_y
+        lo_x = min(lo_x, s_lo_x)
+        hi_x = max(hi_x, s_hi_x)
+        lo_y = min(lo_y, s_lo_y)
+        hi_y = max(hi_y, s_hi_y)
+    return run_ok(lo_x, lo_y, hi_x, hi_y), lo_x, lo_y, hi_x, hi_y
+
+
+@njit(**INLINE)
+def run_ok(lo_x, lo_y, hi_x, hi_y):
+    """1.0 when a run's folded box holds a visible segment (0.0 for none, and for NaN)."""
+    return 1.0 if (lo_x <= hi_x and lo_y <= hi_y) else 0.0
 
 
 @njit(**INLINE)

@@ -210,6 +210,12 @@ class GpuRenderer:
             return
         kernel[-(-int(count) // self.threads), self.threads](*args)
 
+    def _launch_per_triangle(self, kernel, count: int, *args) -> None:
+        """One block per triangle (the triangle kernels stride their threads over its samples)."""
+        if count <= 0:
+            return
+        kernel[int(count), 8 if self.simulated else self.k.TRI_THREADS](*args)
+
     def hair_arrays(self, hair) -> dict:
         """The hair's arrays on the device (uploaded once per HairPrims object)."""
         if self._hair_of is hair:
@@ -389,6 +395,8 @@ class GpuRenderer:
         records: list[_Record] = []
         detail: list[tuple[str, object, object]] = []
         run_segments = R.RUN_SEGMENTS
+        # bin_runs_kernel folds a run's segments, consecutive threads of one block
+        assert self.threads % run_segments == 0 and self.threads <= k.BIN_BLOCK
         color_per_vertex = hair.colors.shape[0] != hair.num_strands
         opacity_per_vertex = hair.opacity.shape[0] != hair.num_strands
 
@@ -416,7 +424,7 @@ class GpuRenderer:
                 slot = slots[i]
                 persp, lclip, lrow, lparams, (lcount, ltri, *_) = light_views[i]
                 self._fill(smap_bits[slot], _INF_BITS)
-                self._launch(k.shadow_triangles_kernel, lcount, ltri, persp, smap_bits, slot)
+                self._launch_per_triangle(k.shadow_triangles_kernel, lcount, ltri, persp, smap_bits, slot)
                 if hair.num_segments:
                     lscreen = bufs["light_screen"]
                     self._launch(
@@ -490,8 +498,9 @@ class GpuRenderer:
                 ts = settings.tile_size * n
                 self._launch(
                     k.bin_runs_kernel,
-                    num_runs,
+                    num_runs * run_segments,
                     hd["runs"],
+                    run_segments,
                     bufs["screen"],
                     hd["points"],
                     hd["widths"],
@@ -650,7 +659,7 @@ class GpuRenderer:
         b = self._event()
         detail.append(("raster.clear", a, b))
         # meshes: the nearest triangle per sample
-        self._launch(k.triangles_kernel, ntri, tri_screen, persp, 0, vbuf)
+        self._launch_per_triangle(k.triangles_kernel, ntri, tri_screen, persp, 0, vbuf)
         c = self._event()
         detail.append(("raster.meshes", b, c))
         # hair: alpha to coverage, or the k-buffer's keys then its attributes and tail
