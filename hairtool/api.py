@@ -616,6 +616,54 @@ def _write_stage(stages: Stages, description: str):
     stages.timings["write"] -= stages.timings.get("interpolate", 0.0) - before
 
 
+def preview_frames(
+    scene: str | os.PathLike,
+    output: str | os.PathLike,
+    frames,
+    *,
+    guides: str | os.PathLike | None = None,
+    camera: str | None = None,
+    hair: str | None = None,
+    resolution: tuple[int, int] | None = None,
+    samples: int | None = None,
+    aovs: Sequence[str] | None = None,
+    settings=None,
+    labels: dict[str, str] | None = None,
+    device: str = "auto",
+    progress=None,
+) -> dict:
+    """Render ``frames`` (USD time codes) of SCENE as ``hairtool preview --frames`` does, one image per
+    frame (``out.####.png``: :func:`hairtool.preview.frames.frame_paths`), from the posed guides of
+    ``guides`` (POSED.usd; else the stage's own) and the stored bake, no USD hair written; returns
+    the ``--json`` report (per-frame stage times, frames per second). Options as :func:`preview`;
+    ``progress(done, total)`` is called after each frame."""
+    from hairtool.preview.frames import preview_frames as run
+    from hairtool.preview.scene import SettingsLayer
+
+    labels = dict(labels or {})
+    options = {"resolution": resolution, "samples": samples, "aovs": aovs}
+    options = {k: (tuple(v) if k == "aovs" else v) for k, v in options.items() if v is not None}
+    given = dict(settings or {})
+    for name in sorted(set(options) & set(given)):
+        first = labels.get(name, f"{name}={options[name]!r}")
+        raise UsageError(f"{first} and settings {name}={given[name]!r} both set {name}: give one")
+    layers = [
+        SettingsLayer(given, labels=labels, source="settings"),
+        SettingsLayer(options, labels=labels, source="argument"),
+    ]
+    return run(
+        scene,
+        output,
+        frames,
+        guides=guides,
+        camera=camera,
+        hair=hair,
+        layers=[layer for layer in layers if layer.values],
+        device=device,
+        progress=progress,
+    )
+
+
 def preview(
     scene: str | os.PathLike,
     output: str | os.PathLike | None = None,

@@ -582,6 +582,19 @@ def simulate(groom, output, frames, recipe_path, settings, guides, scalp, stages
     help="cuda: the GPU renderer (pip install 'hairtool[cuda]'); auto: the GPU where one is usable, else "
     "the CPU (--json says which ran and why).",
 )
+@click.option(
+    "--frames",
+    metavar="FIRST-LAST",
+    help="Render these frames (FIRST-LAST, FIRST-LASTxSTEP or a comma list) to OUT.####.png|exr, one image "
+    "each (the # run is the zero-padded frame number).",
+)
+@click.option(
+    "--guides",
+    "posed",
+    type=click.Path(dir_okay=False),
+    help="With --frames: POSED.usd holding the bake's guide prims in new poses (time samples), "
+    "interpolated with the stored bake at every frame (no USD hair written).",
+)
 @_common
 def preview(
     scene,
@@ -596,6 +609,8 @@ def preview(
     aovs,
     settings,
     device,
+    frames,
+    posed,
     stages,
     as_json,
     quiet,
@@ -637,6 +652,11 @@ def preview(
             labels[flag] = f"--{flag} {value}"
     if (device or "auto").lower() != "cuda":
         prefetch.start("preview")  # an empty cache: a second core compiles kernels ahead
+    if frames is not None or posed is not None:
+        return _preview_frames(
+            scene, output, frames, posed, frame, camera, hair, size, samples, view, turntable, names,
+            values, labels, device, as_json, quiet,
+        )  # fmt: skip
     _, report = api.preview(
         scene,
         output,
@@ -675,6 +695,75 @@ def preview(
     class _Report:
         def to_json(self):
             return {"command": "preview", "ok": True, **report}
+
+    return _Report(), EXIT_OK
+
+
+def _preview_frames(
+    scene, output, frames, posed, frame, camera, hair, size, samples, view, turntable, aovs, values,
+    labels, device, as_json, quiet,
+):  # fmt: skip
+    """``preview --frames``: one image per frame (hairtool/preview/frames.py), with a progress bar."""
+    from hairtool import api
+    from hairtool.errors import UsageError
+    from hairtool.farm import parse_frames
+
+    if frames is None:
+        raise UsageError(f"--guides {posed}: only with --frames (the frames to render from the posed guides)")
+    if frame is not None:
+        raise UsageError("--frame and --frames: give one frame or a range, not both")
+    for flag, value in (("--view", view), ("--turntable", turntable)):
+        if value is not None:
+            raise UsageError(
+                f"{flag} and --frames: the automatic camera of an animation frames its first frame"
+            )
+    wanted = parse_frames(frames)
+    show = not (quiet or as_json)
+    bar = None
+    if show and len(wanted) > 1:
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+        bar = Progress(
+            TextColumn("preview"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(), console=_err,
+            transient=True,
+        )  # fmt: skip
+        task = bar.add_task("frames", total=len(wanted))
+        bar.start()
+    try:
+        report = api.preview_frames(
+            scene,
+            output,
+            wanted,
+            guides=posed,
+            camera=camera,
+            hair=hair,
+            resolution=size,
+            samples=samples,
+            aovs=aovs,
+            settings=values,
+            labels=labels,
+            device=device,
+            progress=(lambda done, total: bar.update(task, completed=done)) if bar is not None else None,
+        )
+    finally:
+        if bar is not None:
+            bar.stop()
+    if show:
+        for note in report.get("notes", []):
+            if note.startswith(("warning:", "note:")):
+                _err.print(f"hairtool: {note}", markup=False)
+        files = report["output"]
+        what = f"1 image {files[0]}" if len(files) == 1 else f"{len(files)} images {files[0]} .. {files[-1]}"
+        fps = report["fps"]
+        _out.print(
+            f"wrote {what}: {report['timings']['frames']:.2f} s, {fps['end_to_end']:.2f} frames/s end to end "
+            f"({fps['render']:.2f} frames/s of render, on {report['device']['ran']})",
+            markup=False,
+        )
+
+    class _Report:
+        def to_json(self):
+            return report
 
     return _Report(), EXIT_OK
 

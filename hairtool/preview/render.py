@@ -923,23 +923,24 @@ def render(
     )
 
 
-def interpolated_curves(baked) -> Curves:
+def interpolated_curves(baked, interpolator=None) -> Curves:
     """The final hair of a bake without final hair, interpolated in memory (one LOD level).
 
     ``baked`` is a :class:`hairtool.usd.scene_io.BakedHair`. The level's children are interpolated
     with :class:`hairtool.interpolate.Interpolator` from the guides at the rendered time (or the
     rest pose), exactly as ``hairtool bake`` / ``hairtool interpolate`` make them, and normalized
     as the reader would read them back (a pinned B-spline gets its end points repeated), with the
-    same uniform primvars (``hairtool:childId``, ...).
+    same uniform primvars (``hairtool:childId``, ...). ``interpolator``: one made for this bake
+    before (an animation's frames share it: its set-up is per bake, not per pose).
     """
-    from hairtool.interpolate import Interpolator
     from hairtool.lod import level_primvars, plan_levels
     from hairtool.normalize import expansion_index
 
     bake, recipe = baked.bake, baked.bake.recipe
     plans = plan_levels(bake, recipe)
     level = plans[min(max(int(baked.level), 0), len(plans) - 1)]
-    interpolator = Interpolator(bake, baked.rest_guides, recipe, baked.meters_per_unit)
+    if interpolator is None:
+        interpolator = make_interpolator(baked)
     points, widths = interpolator(
         baked.guide_points,
         num_samples=level.points,
@@ -959,6 +960,13 @@ def interpolated_curves(baked) -> Curves:
         group_names=(f"{baked.path} (interpolated lod{baked.level})",),
         primvars=level_primvars(bake, level.children),
     )
+
+
+def make_interpolator(baked):
+    """The :class:`hairtool.interpolate.Interpolator` of a :class:`~hairtool.usd.scene_io.BakedHair`."""
+    from hairtool.interpolate import Interpolator
+
+    return Interpolator(baked.bake, baked.rest_guides, baked.bake.recipe, baked.meters_per_unit)
 
 
 def render_shadow_map(hair: HairPrims, mesh: Mesh, view: View, tile: int, runs=None) -> np.ndarray:

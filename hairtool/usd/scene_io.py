@@ -123,6 +123,8 @@ class BakedHair:
         guide_points: (P, 3) the guides' points at the rendered time, or None (the rest pose).
         meters_per_unit: the stage's units (the recipe's widths are millimetres).
         level: the LOD level of the recipe to interpolate.
+        guide_paths: the baked guide prims (``hairtool:bake:guides``), whose points a posed file
+            (``preview --guides``) gives anew.
     """
 
     path: str
@@ -131,6 +133,7 @@ class BakedHair:
     guide_points: np.ndarray | None
     meters_per_unit: float
     level: int = 0
+    guide_paths: tuple[str, ...] = ()
 
 
 def _time(time: float | None = None) -> Usd.TimeCode:
@@ -433,6 +436,12 @@ def _auto_hair(
     return [HairChoice(plain)] if plain else []
 
 
+def bake_prim_paths(path: str | os.PathLike) -> list[str]:
+    """The prims of a stage that carry bake data (``HairtoolBakeAPI``), in stage order."""
+    stage = open_stage(os.fspath(path))
+    return [str(p.GetPath()) for p in stage.Traverse() if p.HasAPI(schemas.BAKE_API)]
+
+
 def _choose_hair(
     stage: Usd.Stage, file: str, hair: str | None, time: float | None = None
 ) -> list[HairChoice]:
@@ -661,6 +670,20 @@ def _roots_of(points: np.ndarray, first: np.ndarray, counts: np.ndarray):
     return roots, dirs
 
 
+def posed_facing(guides: Sequence[tuple[Curves, np.ndarray]], meshes: Mesh, up_axis: str) -> Facing:
+    """The facing direction of bakes' guides in a new pose: (rest guides, posed points) pairs (the
+    roots sampled as :func:`_facing` samples a bake's)."""
+    roots, dirs = [], []
+    for rest, points in guides:
+        counts = np.asarray(rest.counts, np.int64)
+        pick = np.arange(0, len(counts), max(1, -(-len(counts) // FACING_ROOTS)))
+        pick = pick[counts[pick] >= 2]
+        r, d = _roots_of(np.asarray(points, np.float64), rest.offsets[:-1][pick], counts[pick])
+        roots.append(r)
+        dirs.append(d)
+    return facing_direction(np.concatenate(roots), np.concatenate(dirs), meshes, up_axis)
+
+
 def _facing(
     choices: Sequence[HairChoice], baked_inputs: dict, meshes: Mesh, up_axis: str, time: float | None
 ) -> Facing:
@@ -819,7 +842,17 @@ def read_scene(
             distance = float(np.linalg.norm(target - cam.position))
             level = choose_level(thresholds, distance, num_levels, settings.lod)
             level_used = max(level_used, level)
-            baked.append(BakedHair(path_b, bake, rest, points, meters_per_unit, level))
+            baked.append(
+                BakedHair(
+                    path_b,
+                    bake,
+                    rest,
+                    points,
+                    meters_per_unit,
+                    level,
+                    tuple(str(p.GetPath()) for p in guide_prims),
+                )
+            )
             lod_info[path_b] = {
                 "interpolated": True,
                 "levels": num_levels,

@@ -1,0 +1,354 @@
+"""Animated preview: ``hairtool preview SCENE --frames A-B [--guides POSED.usd] -o out.####.png``.
+
+Every frame is made from the posed guides and the stored bake, with no USD hair written in between:
+the guides' points at the frame (from ``--guides POSED.usd``, else the stage's own, e.g. a
+``hairtool simulate`` output composed over the bake), the children interpolated in memory by the
+bake's :class:`~hairtool.interpolate.Interpolator` (made once, every mode, deviations, widths; the LOD
+level chosen per frame by the camera's distance), tessellated with rotation-minimizing frames, shadow
+maps and raster. A stage camera, the lights and the meshes are read at every frame (animated ones
+move); the automatic camera frames the first frame and stays. A stage without bake data (final hair,
+e.g. ``hairtool interpolate --frames``'s output) is read whole at every frame.
+
+Images are written by a pool of background threads while the next frame renders (the encoders run
+in OpenImageIO's C++, outside the GIL); the report gives per-stage times per frame.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import time
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hairtool.errors import InputError, UsageError
+from hairtool.preview.plan import plan_render
+from hairtool.preview.scene import AOV_CHANNELS, PreviewSettings, SettingsLayer
+
+_HASHES = re.compile(r"#+")
+
+
+def frame_paths(output: str | os.PathLike, frames: Sequence[float]) -> list[Path]:
+    """The image of each frame: the run of ``#`` in the file name replaced by the frame number,
+    zero-padded to its length (``out.####.png``: ``out.0001.png``; a fractional frame keeps its
+    decimals: ``out.0001.5.png``); a name without ``#`` gets ``.####`` before its suffix, except for
+    a single frame, which is written to the name as given."""
+    out = Path(output)
+    name = out.name
+    runs = _HASHES.findall(name)
+    if len(runs) > 1:
+        raise UsageError(f"-o {output}: one run of # for the frame number, not {len(runs)}")
+    if not runs:
+        if len(frames) == 1:
+            return [out]
+        name = f"{out.stem}.####{out.suffix}"
+    pad = len(_HASHES.search(name).group(0))
+
+    def number(f: float) -> str:
+        whole = int(np.floor(f))
+        text = f"{whole:0{pad}d}" if whole >= 0 else f"-{-whole:0{pad}d}"
+        if f != whole:
+            text += repr(float(f) - whole)[1:]  # ".5"
+        return text
+
+    return [out.with_name(_HASHES.sub(number(f), name, count=1)) for f in frames]
+
+
+def _check_in_span(what: str, frames: Sequence[float], span, file: str) -> None:
+    if span is None:
+        return
+    bad = [f for f in frames if not (span[0] <= f <= span[1])]
+    if bad:
+        raise UsageError(
+            f"--frames: frame {bad[0]:g} is outside the time samples of {file} ({what}: frames "
+            f"{span[0]:g} to {span[1]:g}); give frames inside them"
+        )
+
+
+def _posed_points(posed: str, baked, frames: Sequence[float], scene_file: str) -> list[np.ndarray]:
+    """The guides' points at each frame from POSED.usd, checked against the bake's guides."""
+    from hairtool.usd.read import open_stage, read_guide_points
+    from hairtool.usd.scene_io import time_sample_range
+
+    try:
+        stage = open_stage(posed)
+    except InputError:
+        raise
+    _check_in_span("--guides", frames, time_sample_range(stage), posed)
+    try:
+        points = read_guide_points(posed, list(baked.guide_paths), list(frames))
+    except UsageError as exc:  # the bake's guide prims, not names the user gave: bad input
+        raise InputError(
+            f"{posed}: does not hold the guide prims the bake {baked.path} in {scene_file} was made "
+            "from "
+            f"({', '.join(baked.guide_paths)}): {str(exc).split(': ', 2)[-1]}"
+        ) from None
+    want = baked.rest_guides.points.shape
+    if points and points[0].shape != want:
+        raise InputError(
+            f"{posed}: the guides' vertex counts differ from the baked guides of {baked.path} in "
+            f"{scene_file} ({points[0].shape[0]} points vs {want[0]})"
+        )
+    return points
+
+
+def preview_frames(
+    scene_path: str | os.PathLike,
+    output: str | os.PathLike,
+    frames: Sequence[float],
+    *,
+    guides: str | os.PathLike | None = None,
+    camera: str | None = None,
+    hair: str | None = None,
+    settings: PreviewSettings | Mapping[str, Any] | None = None,
+    layers: Sequence[SettingsLayer] = (),
+    device: str = "auto",
+    progress: Callable[[int, int], None] | None = None,
+    writers: int = 2,
+) -> dict:
+    """Render ``frames`` (USD time codes) of SCENE to the images of :func:`frame_paths`; returns the
+    report (``--json``): the files, per-frame stage times (read, interpolate, tessellate, render and
+    its passes, queued write), frames per second of the render and end to end, the device.
+
+    ``guides``: POSED.usd holding the bake's guide prims in new poses (time samples), as
+    ``hairtool interpolate --guides`` takes; without it the stage's own guides at each frame. With
+    ``guides`` the hair is the stage's bake (``hair`` may name it; a stage with several needs it).
+    Settings as :func:`hairtool.preview.render.preview_image`; ``--turntable`` does not combine with
+    frames. UsageError (nothing written) for a bad output name, frames outside the time samples or a
+    bad setting; InputError for a bad stage or posed file."""
+    from hairtool.image import write_image
+    from hairtool.paths import check_writable
+    from hairtool.preview.gpu import choose_device, device_report, render_on
+    from hairtool.preview.render import (
+        _check_memory,
+        _framed,
+        _Timer,
+        _with_defaults,
+        hair_prims,
+        interpolated_curves,
+        make_interpolator,
+    )
+    from hairtool.usd.read import open_stage
+    from hairtool.usd.scene_io import (
+        _bake_levels,
+        bake_prim_paths,
+        choose_level,
+        posed_facing,
+        read_camera,
+        read_lights,
+        read_meshes,
+        read_scene,
+        time_sample_range,
+    )
+
+    file = os.fspath(scene_path)
+    frames = [float(f) for f in frames]
+    if not frames:
+        raise UsageError("--frames: no frames given")
+    base = settings if isinstance(settings, PreviewSettings) else None
+    layers = list(layers)
+    if settings is not None and base is None:
+        layers.insert(0, SettingsLayer(dict(settings), source="settings"))
+    early = PreviewSettings.from_layers(*layers, base=base)
+    if early.turntable:
+        raise UsageError("--frames and --turntable: a turntable orbits a static groom; give one of them")
+    paths = frame_paths(output, frames)
+    suffix = paths[0].suffix.lower()
+    for path in (paths[0], paths[-1]):
+        check_writable(path, "-o", (".png", ".exr"), "a .png or .exr image (one per frame)")
+    if early.aovs and suffix != ".exr":
+        raise UsageError(
+            f"{output}: AOVs ({', '.join(early.aovs)}) are EXR channels; write .exr frames to get them"
+        )
+    ran, why = choose_device(device)
+    posed = os.fspath(guides) if guides is not None else None
+    if posed is not None and not hair:
+        bakes = bake_prim_paths(file)
+        if not bakes:
+            raise UsageError(
+                f"--guides {posed}: {file} holds no bake data (HairtoolBakeAPI) to apply new guide poses to"
+            )
+        if len(bakes) > 1:
+            raise UsageError(
+                f"--guides {posed}: {file} holds {len(bakes)} bakes ({', '.join(bakes)}); "
+                "pick one with --hair"
+            )
+        hair = bakes[0]
+
+    timer = _Timer()
+    stage = open_stage(file)
+    span = time_sample_range(stage)
+    if posed is None:
+        _check_in_span("the stage", frames, span, file)
+    with timer("read_scene"):
+        # static parts read once: settings, bake data, rest guides, the camera's choice
+        scene, curves, info = read_scene(
+            file, camera=camera, hair=hair, settings=base, time=frames[0], layers=layers
+        )
+    settings = info["settings"]
+    baked = list(info["baked"])
+    if posed is not None and not baked:
+        raise UsageError(f"--guides {posed}: --hair {hair} in {file} is no bake (HairtoolBakeAPI) to re-pose")
+    points = {}
+    with timer("read_guides"):
+        for b in baked:
+            if posed is not None:
+                points[b.path] = _posed_points(posed, b, frames, file)
+            else:
+                from hairtool.usd.read import read_guide_points
+
+                points[b.path] = read_guide_points(file, list(b.guide_paths), frames)
+    interpolators = {b.path: make_interpolator(b) for b in baked}
+    levels = {b.path: _bake_levels(b.bake) for b in baked}
+    stage_camera = info.get("cameras") is None and scene.camera.path
+    cam_prim = stage.GetPrimAtPath(scene.camera.path) if stage_camera else None
+    animated = span is not None
+    # the meshes: with --guides, the posed file's where it holds any (the animated head the guides
+    # were posed or simulated on), read at every frame; else the stage's
+    mesh_stage, mesh_file = stage, file
+    if posed is not None:
+        posed_stage = open_stage(posed)
+        if read_meshes(posed_stage, posed, settings.mesh_color, frames[0]).num_triangles:
+            mesh_stage, mesh_file = posed_stage, posed
+            animated = True
+    facing = info.get("facing")
+    if info.get("cameras") and baked and (posed is not None or animated):
+        # the automatic camera frames the side the posed groom faces at the first frame
+        first_mesh = read_meshes(mesh_stage, mesh_file, settings.mesh_color, frames[0])
+        guides0 = [(b.rest_guides, points[b.path][0]) for b in baked]
+        facing = posed_facing(guides0, first_mesh, scene.up_axis)
+    _check_memory(scene.resolution, settings.samples, info.get("settings_from", {}).get("resolution"))
+
+    pool = ThreadPoolExecutor(max_workers=max(1, int(writers)), thread_name_prefix="hairtool-write")
+    pending = []
+    per_frame = []
+    notes = list(scene.notes)
+    first = None
+    metadata = {"Software": "hairtool preview"}
+    start_all = time.perf_counter()
+    render_total = 0.0
+    fixed_camera = None
+    try:
+        for index, (t, path) in enumerate(zip(frames, paths, strict=True)):
+            times: dict[str, float] = {}
+            t0 = time.perf_counter()
+            if baked:
+                shot = scene
+                if animated and (index or mesh_stage is not stage):
+                    cam = read_camera(cam_prim, file, t) if cam_prim is not None else scene.camera
+                    lights, _ = read_lights(stage, t, file)
+                    mesh = read_meshes(mesh_stage, mesh_file, settings.mesh_color, t)
+                    shot = replace(scene, camera=cam, lights=tuple(lights), mesh=mesh, time=t)
+                elif index:
+                    shot = replace(scene, time=t)
+                times["read"] = time.perf_counter() - t0
+                t1 = time.perf_counter()
+                frame_curves = list(curves)
+                for b in baked:
+                    pts = points[b.path][index]
+                    thresholds, num_levels = levels[b.path]
+                    eye = shot.camera.position if fixed_camera is None else fixed_camera.position
+                    centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0)) if len(pts) else np.zeros(3)
+                    level = choose_level(
+                        thresholds, float(np.linalg.norm(centre - eye)), num_levels, settings.lod
+                    )
+                    frame_curves.append(
+                        interpolated_curves(replace(b, guide_points=pts, level=level), interpolators[b.path])
+                    )
+                times["interpolate"] = time.perf_counter() - t1
+            else:
+                shot, frame_curves, _ = read_scene(
+                    file, camera=camera, hair=hair, settings=settings, time=t, layers=()
+                )
+                times["read"] = time.perf_counter() - t0
+                times["interpolate"] = 0.0
+            if info.get("cameras"):
+                if fixed_camera is None:  # automatic framing of the first frame's hair, then held
+                    fixed_camera = _framed(shot, frame_curves, facing, settings)[0][1]
+                shot = replace(shot, camera=fixed_camera)
+            t2 = time.perf_counter()
+            shot = replace(
+                shot,
+                hair=hair_prims(
+                    frame_curves,
+                    settings,
+                    meters_per_unit=shot.meters_per_unit,
+                    source=info.get("hair_prims", ()),
+                    lod=info.get("lod", -1),
+                ),
+            )
+            times["tessellate"] = time.perf_counter() - t2
+            shot = _with_defaults(shot)
+            t3 = time.perf_counter()
+            plan = plan_render(shot, settings)
+            fb, ran, fallback = render_on(ran, shot, settings, plan)
+            if fallback:
+                notes.append(fallback)
+                why = fallback
+            times["render"] = time.perf_counter() - t3
+            render_total += times["render"]
+            if first is None:
+                first = (shot, fb, plan)
+            meta = {**metadata, "hairtool:frame": repr(t), "hairtool:camera": shot.camera.path or "automatic"}
+            t4 = time.perf_counter()
+            if suffix == ".png":
+                pixels = fb.over(settings.background)
+                pending.append(pool.submit(write_image, path, pixels, metadata=meta, srgb=True))
+            else:
+                channels = ["R", "G", "B", "A"] + [AOV_CHANNELS[a] for a in plan.aovs]
+                pixels = np.concatenate([fb.rgba, *(fb.aovs[a][:, :, None] for a in plan.aovs)], axis=2)
+                pending.append(pool.submit(write_image, path, pixels, metadata=meta, channel_names=channels))
+            times["queue_write"] = time.perf_counter() - t4
+            per_frame.append(
+                {
+                    "frame": t,
+                    "output": str(path),
+                    "seconds": {k: round(v, 6) for k, v in times.items()},
+                    "passes": {name: round(sec, 6) for name, sec in fb.timings},
+                    "counts": {k: fb.counts[k] for k in ("strands", "segments") if k in fb.counts},
+                }
+            )
+            if progress is not None:
+                progress(index + 1, len(frames))
+        t5 = time.perf_counter()
+        for job in pending:
+            job.result()  # a failed write raises here
+        drain = time.perf_counter() - t5
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+    total = time.perf_counter() - start_all
+    shot, fb, plan = first
+    n = len(frames)
+    return {
+        "ok": True,
+        "command": "preview",
+        "scene": file,
+        "guides": posed,
+        "output": [str(p) for p in paths],
+        "frames": per_frame,
+        "resolution": list(shot.resolution),
+        "samples": plan.samples,
+        "camera": fb.camera.to_json() if fb.camera else None,
+        "hair": {
+            "prims": list(info.get("hair_prims", ())),
+            "interpolated": [b.path for b in baked],
+        },
+        "device": device_report(device, ran, why),
+        "plan": plan.to_json(),
+        "timings": {
+            **{name: round(seconds, 6) for name, seconds in timer.records},
+            "frames": round(total, 6),
+            "render": round(render_total, 6),
+            "write_drain": round(drain, 6),
+        },
+        "fps": {
+            "render": round(n / render_total, 3) if render_total > 0 else None,
+            "end_to_end": round(n / total, 3) if total > 0 else None,
+        },
+        "notes": list(dict.fromkeys(notes)),
+    }
