@@ -86,6 +86,7 @@ def main() -> None:
             inside = sum(v for k, v in timings.items() if "." not in k)
             rows.append([run, round(wall, 2), round(inside, 2), os.path.getsize(out) // 2**20])
         print(table(["CLI run", "wall s (with Python start-up)", "s inside the command", "file MB"], rows))
+        stage_rates(path, tmp, b, groom, d, n_points)
 
     print("\n## Accuracy against time (points per child, float32/64, LOD levels, ...)\n")
     from hairtool.bench import interpolation_knobs
@@ -96,6 +97,77 @@ def main() -> None:
 
     if args.million:
         million(groom)
+
+
+#: Blender's Interpolate Curves on this stage, as issue 20 quotes it (hairtool's 14 M points/s then
+#: was 2.6x Blender's, measured the same run): not measured here (no Blender on this machine).
+BLENDER_POINTS_PER_S = 14e6 / 2.6
+
+
+def stage_rates(path, tmp, b, groom, d, n_points) -> None:
+    """The interpolation stage as ``hairtool bake`` runs it (its ``interpolate`` timing: the
+    interpolator's set-up for the rest pose, every LOD level, the level primvars), in fresh
+    processes with the usual (warm) cache, with the background preload of cached kernels
+    (:func:`hairtool.prefetch.preload`) and without it; and in this process (set-up + call)."""
+    import json
+    import statistics
+
+    print("\n## The bake command's interpolate stage, 100k children x 16 points from 200 guides\n")
+    rows = []
+    for label, extra in (
+        ("CLI, warm cache, preload on (default)", {}),
+        ("CLI, HAIRTOOL_PREFETCH=0", {"HAIRTOOL_PREFETCH": "0"}),
+    ):
+        stage, total = [], []
+        for i in range(5):
+            out = os.path.join(tmp, f"stage_{i}.usdc")
+            proc = subprocess.run(
+                [sys.executable, "-m", "hairtool", "bake", path, "-o", out, "--children", "100000", "--json"],
+                check=True,
+                capture_output=True,
+                text=True,
+                cwd=REPO,
+                env={**os.environ, **extra},
+            )
+            timings = json.loads(proc.stdout)["timings"]
+            stage.append(timings["interpolate"])
+            total.append(timings["total"])
+        t = statistics.median(stage)
+        rows.append(
+            [
+                label,
+                round(t, 4),
+                round(n_points / t / 1e6, 1),
+                round(n_points / t / BLENDER_POINTS_PER_S, 1),
+                round(statistics.median(total), 2),
+            ]
+        )
+
+    def setup_and_call():
+        Interpolator(b, groom.guides, d, groom.meters_per_unit)()
+
+    t = median_time(setup_and_call, repeat=7)
+    rows.append(
+        [
+            "in process: new Interpolator + call (set-up included)",
+            round(t, 4),
+            round(n_points / t / 1e6, 1),
+            round(n_points / t / BLENDER_POINTS_PER_S, 1),
+            "-",
+        ]
+    )
+    print(
+        table(
+            [
+                "run (median of 5 / 7)",
+                "stage s",
+                "M points/s",
+                "x Blender's rate (issue 20's figure)",
+                "command total s",
+            ],
+            rows,
+        )
+    )
 
 
 #: (children, chunk_children) of the --million runs: the first holds the whole level in one prim

@@ -32,7 +32,7 @@ from hairtool.geometry import (
     rotation_minimizing_frames,
     tessellate,
 )
-from hairtool.kernels.interpolate import interpolate_kernel, make_scratch, to_soa
+from hairtool.kernels.interpolate import interpolate_kernel, make_scratch, rest_offsets_kernel, to_soa
 
 
 @dataclass(frozen=True, eq=False)
@@ -138,25 +138,22 @@ class Interpolator:
         shapes = guide_shapes(
             self.rest_guides, num_samples, b.guide_root_normal, b.guide_root_tangent, dtype=np.float64
         )
-        # child offsets in each guide's rest root frame
-        d = b.root_position.astype(np.float64)[:, None, :] - shapes.points[b.guide_indices, 0]
-        frames = np.stack(
-            [
-                shapes.tangents[b.guide_indices, 0],
-                shapes.normals[b.guide_indices, 0],
-                shapes.binormals[b.guide_indices, 0],
-            ],
-            axis=2,
-        )  # (N, 3 guides, 3 axes, 3)
-        child_offsets = np.einsum("njd,njad->nja", d, frames)
         clump_offsets = self._centre_offsets(shapes)
         centres = self._centres(shapes, clump_offsets)
-        # root correction of the clump path, kept in the centre's rest root frame
-        k = b.clump_id
-        u, v = b.clump_offset[:, 0:1].astype(np.float64), b.clump_offset[:, 1:2].astype(np.float64)
-        root = centres.points[k, 0] + u * centres.normals[k, 0] + v * centres.binormals[k, 0]
-        delta = b.root_position - root
-        delta_local = np.einsum("nd,nad->na", delta, _frame_at_root(centres, k))
+        # each child's offsets in its guides' rest root frames, and the root correction of the clump
+        # path in the centre's rest root frame (one kernel pass over the children)
+        all_guides = np.arange(len(shapes.points))
+        all_centres = np.arange(len(centres.points))
+        child_offsets, delta_local = rest_offsets_kernel(
+            b.root_position,
+            b.guide_indices,
+            shapes.points[:, 0],
+            _frame_at_root(shapes, all_guides),
+            b.clump_id,
+            b.clump_offset,
+            centres.points[:, 0],
+            _frame_at_root(centres, all_centres),
+        )
         self._rest[num_samples] = (child_offsets, clump_offsets, delta_local)
         return self._rest[num_samples]
 
@@ -204,6 +201,9 @@ class Interpolator:
         if children is None:
             return full
         index = np.asarray(children, np.int64)
+        n = len(full["guide_indices"])
+        if len(index) == n and (n == 0 or (index[0] == 0 and (np.diff(index) == 1).all())):
+            return full  # every child in order (LOD level 0): no gathered copies
         return {name: np.ascontiguousarray(values[index]) for name, values in full.items()}
 
     def __call__(

@@ -65,15 +65,23 @@ def plan_levels(bake: Bake, recipe: dict) -> list[LevelPlan]:
 
 def level_primvars(bake: Bake, children: np.ndarray) -> dict[str, Primvar]:
     """Uniform primvars a renderer or a later tool needs on the output curves."""
-    dominant = bake.guide_indices[children, np.argmax(bake.guide_weights[children], axis=1)]
+    children = np.asarray(children)
+    n = len(children)
+    every = n == bake.num_children and (n == 0 or (children[0] == 0 and (np.diff(children) == 1).all()))
+
+    def pick(values, dtype):  # every child in order (level 0): no gather
+        return np.asarray(values if every else values[children], dtype)
+
+    weights, indices = pick(bake.guide_weights, None), pick(bake.guide_indices, None)
+    dominant = np.take_along_axis(indices, np.argmax(weights, axis=1)[:, None], axis=1)[:, 0]
     out = {
         "hairtool:childId": Primvar(children.astype(np.int32), "uniform", "int[]"),
         "hairtool:guide": Primvar(dominant.astype(np.int32), "uniform", "int[]"),
-        "hairtool:clumpId": Primvar(bake.clump_id[children].astype(np.int32), "uniform", "int[]"),
-        "hairtool:group": Primvar(bake.group[children].astype(np.int32), "uniform", "int[]"),
+        "hairtool:clumpId": Primvar(pick(bake.clump_id, np.int32), "uniform", "int[]"),
+        "hairtool:group": Primvar(pick(bake.group, np.int32), "uniform", "int[]"),
     }
     if bake.root_uv is not None:
-        out["hairtool:rootUV"] = Primvar(bake.root_uv[children].astype(np.float32), "uniform", "texCoord2f[]")
+        out["hairtool:rootUV"] = Primvar(pick(bake.root_uv, np.float32), "uniform", "texCoord2f[]")
     return out
 
 

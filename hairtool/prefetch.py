@@ -9,7 +9,8 @@ straight into the shared cache (:mod:`hairtool.cache`): the command compiles fro
 child from the back, and when the command reaches a kernel the child has saved it loads it from
 the cache instead. They meet in the middle; the child is stopped when the command ends. A warm
 cache starts nothing (the check is a few ``stat`` calls: a kernel with no cache index at all), a
-one-core machine starts nothing, and ``HAIRTOOL_PREFETCH=0`` turns it off.
+one-core machine starts nothing, and ``HAIRTOOL_PREFETCH=0`` turns it off. Where the cache is warm,
+:func:`preload` loads the same signatures from it on a background thread instead.
 
 The signatures are those the README's commands use: :data:`MANIFEST` (``hairtool/kernels/
 prefetch.json``), written by ``python -m hairtool.prefetch --record`` (it runs the sample bake with
@@ -155,7 +156,10 @@ def start(command: str) -> subprocess.Popen | None:
     if cores < 2:
         return None
     entries = load(command)
-    if not entries or not cold(entries):
+    if not entries:
+        return None
+    if not cold(entries):
+        preload(entries)
         return None
     try:  # a full /tmp or no way to start a process: the command compiles alone, as it would
         folder = tempfile.mkdtemp(prefix="hairtool-prefetch-")
@@ -172,6 +176,36 @@ def start(command: str) -> subprocess.Popen | None:
     index = {_key(d.py_func.__module__, d.py_func.__name__, a): i for i, (d, a) in enumerate(entries)}
     _hook_compile(index, folder, child)
     return child
+
+
+_preload_stop = threading.Event()
+
+
+def preload(entries) -> threading.Thread:
+    """A warm cache: load ``entries`` (the command's signatures, in the order of first use) from the
+    cache on a background thread while the command reads its input. Loading a cached kernel links
+    its machine code with LLVM (about 36 ms of the 100k-children interpolation stage of a warm
+    ``bake``, 5 kernels); numba's compile lock lets a kernel the command reaches first load there
+    instead, the other waits. The thread stops between kernels when the command exits."""
+
+    def run() -> None:
+        for dispatcher, args in entries:
+            if _preload_stop.is_set():
+                return
+            try:
+                dispatcher.compile(args)
+            except Exception:  # the command compiles (and reports) it at its call
+                continue
+
+    thread = threading.Thread(target=run, name="hairtool-preload", daemon=True)
+    thread.start()
+
+    def finish() -> None:
+        _preload_stop.set()
+        thread.join(timeout=10)
+
+    atexit.register(finish)
+    return thread
 
 
 def _hook_compile(index: dict, folder: str, child: subprocess.Popen) -> None:

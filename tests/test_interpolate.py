@@ -13,7 +13,7 @@ from golden import assert_golden
 
 from hairtool.bake import bake
 from hairtool.interpolate import Interpolator, guide_shapes
-from hairtool.kernels.interpolate import interpolate_kernel, make_scratch, to_soa
+from hairtool.kernels.interpolate import interpolate_kernel, make_scratch, rest_offsets_kernel, to_soa
 from hairtool.lod import plan_levels
 from hairtool.recipe import load_recipe, recipe_to_dict
 from hairtool.spatial import ScalpLocator
@@ -146,6 +146,51 @@ def test_kernel_matches_numpy_twin():
     )
     np.testing.assert_allclose(out_p32, want_p, rtol=1e-6, atol=1e-5 * np.abs(want_p).max())
     np.testing.assert_allclose(out_w32, want_w, rtol=1e-6)
+
+
+def _rest_offsets_numpy(
+    root, guide_idx, guide_root, guide_frame, clump_id, clump_uv, centre_root, centre_frame
+):
+    """Plain-numpy twin of rest_offsets_kernel (the gathers and einsum it replaced)."""
+    root = root.astype(np.float64)
+    d = root[:, None, :] - guide_root[guide_idx]  # (N, 3 guides, 3)
+    offsets = np.einsum("njd,njad->nja", d, guide_frame[guide_idx])
+    k = clump_id
+    u, v = clump_uv[:, 0:1].astype(np.float64), clump_uv[:, 1:2].astype(np.float64)
+    at = centre_root[k] + u * centre_frame[k, 1] + v * centre_frame[k, 2]
+    delta = np.einsum("nd,nad->na", root - at, centre_frame[k])
+    return offsets, delta
+
+
+def test_rest_offsets_kernel_matches_numpy_twin(sample):
+    """The rest pose's per-child tables (offsets in the guides' root frames, the clump root
+    correction) against the numpy twin, on the sample's bake and on random frames."""
+    b, interp = _setup(sample)
+    interp()
+    rng = np.random.default_rng(3)
+    g, k, n = 40, 9, 500
+    frames = np.linalg.qr(rng.normal(size=(g + k, 3, 3)))[0]
+    args = (
+        rng.normal(size=(n, 3)).astype(np.float32),
+        rng.integers(0, g, size=(n, 3)).astype(np.int32),
+        rng.normal(size=(g, 3)),
+        frames[:g],
+        rng.integers(0, k, size=n).astype(np.int32),
+        rng.normal(size=(n, 2)).astype(np.float32),
+        rng.normal(size=(k, 3)),
+        frames[g:],
+    )
+    for got, want in zip(rest_offsets_kernel(*args), _rest_offsets_numpy(*args), strict=True):
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    # the interpolator's tables are the kernel's: a child's root is its guides' roots plus the offsets
+    offsets, _, delta = interp._rest_data(16)
+    shapes = guide_shapes(sample.guides, 16, b.guide_root_normal, b.guide_root_tangent, dtype=np.float64)
+    frame = np.stack([shapes.tangents[:, 0], shapes.normals[:, 0], shapes.binormals[:, 0]], axis=1)
+    back = shapes.points[b.guide_indices, 0] + np.einsum("nja,njad->njd", offsets, frame[b.guide_indices])
+    np.testing.assert_allclose(
+        back, np.repeat(b.root_position[:, None].astype(np.float64), 3, axis=1), atol=1e-4
+    )
+    assert np.isfinite(delta).all()
 
 
 def test_child_with_weights_100_and_no_offset_reproduces_its_guide(sample):

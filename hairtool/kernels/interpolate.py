@@ -204,3 +204,82 @@ def interpolate_kernel(
         out_widths,
         grain=64,
     )
+
+
+@nb.njit(cache=True, nogil=True, _nrt=False)
+def _rest_offsets_kernel_part(
+    start,
+    stop,
+    worker,
+    root_position,
+    guide_indices,
+    guide_root,
+    guide_frame,
+    clump_id,
+    clump_uv,
+    centre_root,
+    centre_frame,
+    out_offsets,
+    out_delta,
+):
+    """Serial part of :func:`rest_offsets_kernel`: its items (c) ``start:stop``."""
+    for c in range(start, stop):
+        rx = np.float64(root_position[c, 0])
+        ry = np.float64(root_position[c, 1])
+        rz = np.float64(root_position[c, 2])
+        for j in range(3):
+            g = guide_indices[c, j]
+            dx = rx - guide_root[g, 0]
+            dy = ry - guide_root[g, 1]
+            dz = rz - guide_root[g, 2]
+            for a in range(3):
+                out_offsets[c, j, a] = (
+                    dx * guide_frame[g, a, 0] + dy * guide_frame[g, a, 1] + dz * guide_frame[g, a, 2]
+                )
+        k = clump_id[c]
+        u = np.float64(clump_uv[c, 0])
+        v = np.float64(clump_uv[c, 1])
+        px = centre_root[k, 0] + u * centre_frame[k, 1, 0] + v * centre_frame[k, 2, 0]
+        py = centre_root[k, 1] + u * centre_frame[k, 1, 1] + v * centre_frame[k, 2, 1]
+        pz = centre_root[k, 2] + u * centre_frame[k, 1, 2] + v * centre_frame[k, 2, 2]
+        dx = rx - px
+        dy = ry - py
+        dz = rz - pz
+        for a in range(3):
+            out_delta[c, a] = (
+                dx * centre_frame[k, a, 0] + dy * centre_frame[k, a, 1] + dz * centre_frame[k, a, 2]
+            )
+
+
+def rest_offsets_kernel(
+    root_position, guide_indices, guide_root, guide_frame, clump_id, clump_uv, centre_root, centre_frame
+):
+    """The rest pose's per-child tables, parallel over children (each child writes its own rows).
+
+    root_position (N,3) the children's roots; guide_indices (N,3); guide_root (G,3) float64 and
+    guide_frame (G,3,3) float64 the guides' rest root points and frames (rows T, N, B);
+    clump_id (N,), clump_uv (N,2) the offset in the clump centre's frame; centre_root (K,3) and
+    centre_frame (K,3,3) the centres' rest roots and frames. Returns (offsets (N,3,3): each child's
+    root offset from each of its guides' roots in that guide's root frame (T, N, B components);
+    delta (N,3): the root correction of the clump path, root - (centre + u N + v B), in the
+    centre's root frame), float64. (Was two gathers of (N,3,3,3) frames and an einsum: 60 ms of the
+    100k-children stage's 85 ms.)"""
+    n = len(root_position)
+    offsets = np.empty((n, 3, 3), np.float64)
+    delta = np.empty((n, 3), np.float64)
+    parallel_range(
+        _rest_offsets_kernel_part,
+        n,
+        root_position,
+        np.ascontiguousarray(guide_indices),
+        np.ascontiguousarray(guide_root, np.float64),
+        np.ascontiguousarray(guide_frame, np.float64),
+        np.ascontiguousarray(clump_id),
+        clump_uv,
+        np.ascontiguousarray(centre_root, np.float64),
+        np.ascontiguousarray(centre_frame, np.float64),
+        offsets,
+        delta,
+        grain=4096,
+    )
+    return offsets, delta
