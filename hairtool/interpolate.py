@@ -206,6 +206,115 @@ class Interpolator:
             return full  # every child in order (LOD level 0): no gathered copies
         return {name: np.ascontiguousarray(values[index]) for name, values in full.items()}
 
+    def pose_inputs(self, guide_points: np.ndarray | None, num_samples: int) -> dict[str, object]:
+        """The pose's arguments of the interpolation kernels (the guides' and clump centres' shapes
+        and frames, their lengths) and the per-sample tables, by argument name."""
+        b, recipe = self.bake, self.recipe
+        s_count = num_samples
+        _, clump_offsets, _ = self._rest_data(s_count)
+        guides = self.rest_guides
+        if guide_points is not None:
+            guides = Curves(
+                points=np.asarray(guide_points, np.float32),
+                counts=guides.counts,
+                basis=guides.basis,
+                group_ids=guides.group_ids,
+                group_names=guides.group_names,
+            )
+        # the few hundred guide and centre shapes, and the tables, are float64 whatever the output
+        # type: the kernel then does its arithmetic in float64 and rounds once on store (faster
+        # than float32 arithmetic mixed with float64 scalars, and more accurate)
+        shapes = guide_shapes(guides, s_count, b.guide_root_normal, b.guide_root_tangent, dtype=np.float64)
+        centres = self._centres(shapes, clump_offsets)
+        s = np.linspace(0.0, 1.0, s_count)
+        dev = recipe["deviations"]
+        modes = b.deviation.shape[1]
+        w = recipe["widths"]
+        names = ("guide_p", "guide_t", "guide_n", "guide_b", "clump_p", "clump_n", "clump_b")
+        arrays = (
+            shapes.points,
+            shapes.tangents,
+            shapes.normals,
+            shapes.binormals,
+            centres.points,
+            centres.normals,
+            centres.binormals,
+        )
+        return {
+            **{name: to_soa(a) for name, a in zip(names, arrays, strict=True)},
+            "clump_frame0": np.ascontiguousarray(_frame_at_root(centres, np.arange(len(centres.points)))),
+            "profile": _ramp(recipe["clumps"]["radius_profile"], s),
+            "envelope": s ** dev["power"],
+            "modes_table": np.sin((np.arange(modes)[:, None] + 0.5) * np.pi * s[None, :]),
+            "guide_length": shapes.lengths.astype(np.float64),
+            "width_root": float(w["root"] * 1e-3 / self.meters_per_unit),  # millimetres -> scene units
+            "width_profile": 1.0 + (w["tip_ratio"] - 1.0) * s ** w["taper_power"],
+        }
+
+    def child_inputs(
+        self, num_samples: int, children: np.ndarray | None = None, width_multiplier: np.ndarray | float = 1.0
+    ) -> dict[str, np.ndarray]:
+        """The per-child arguments of the interpolation kernels (the same for every pose), by name."""
+        per_child = self._per_child(num_samples, children)
+        n = len(per_child["guide_indices"])
+        mult = np.broadcast_to(np.asarray(width_multiplier, self.dtype), (n,))
+        return {
+            "child_guides": per_child["guide_indices"],
+            "child_weights": per_child["guide_weights"],
+            "child_offsets": per_child["child_offsets"],
+            "child_clump": per_child["clump_id"],
+            "clump_uv": per_child["clump_offset"],
+            "clump_delta_local": per_child["delta_local"],
+            "combination": per_child["combination"],
+            "deviation": per_child["deviation"],
+            "width_scale": np.ascontiguousarray(per_child["width_scale"] * mult, self.dtype),
+        }
+
+    #: The interpolation kernels' arguments in order (less scratch and outputs).
+    KERNEL_ARGS = (
+        "guide_p",
+        "guide_t",
+        "guide_n",
+        "guide_b",
+        "clump_p",
+        "clump_n",
+        "clump_b",
+        "child_guides",
+        "child_weights",
+        "child_offsets",
+        "child_clump",
+        "clump_uv",
+        "clump_delta_local",
+        "clump_frame0",
+        "profile",
+        "combination",
+        "deviation",
+        "envelope",
+        "modes_table",
+        "guide_length",
+        "width_root",
+        "width_scale",
+        "width_profile",
+    )
+
+    def kernel_inputs(
+        self,
+        guide_points: np.ndarray | None = None,
+        *,
+        num_samples: int,
+        children: np.ndarray | None = None,
+        width_multiplier: np.ndarray | float = 1.0,
+    ) -> tuple[list, set[int]]:
+        """(args, rows): the arguments of :func:`hairtool.kernels.interpolate.interpolate_kernel` for
+        this pose, less scratch and outputs (the CUDA kernel takes the same), and the indices of the
+        per-child ones (sliced for a chunk of children)."""
+        pose = self.pose_inputs(guide_points, num_samples)
+        rows = self.child_inputs(num_samples, children, width_multiplier)
+        both = {**pose, **rows}
+        return [both[name] for name in self.KERNEL_ARGS], {
+            i for i, name in enumerate(self.KERNEL_ARGS) if name in rows
+        }
+
     def __call__(
         self,
         guide_points: np.ndarray | None = None,
@@ -225,76 +334,19 @@ class Interpolator:
             width_multiplier: scalar or (N',) extra width factor (LOD coverage compensation).
             chunk: children per kernel call (bounds the temporaries; default from the recipe).
         """
-        b, recipe = self.bake, self.recipe
-        s_count = num_samples or recipe["output"]["points_per_child"]
-        _, clump_offsets, _ = self._rest_data(s_count)
-        guides = self.rest_guides
-        if guide_points is not None:
-            guides = Curves(
-                points=np.asarray(guide_points, np.float32),
-                counts=guides.counts,
-                basis=guides.basis,
-                group_ids=guides.group_ids,
-                group_names=guides.group_names,
-            )
         dt = self.dtype
-        # the few hundred guide and centre shapes, and the tables, are float64 whatever the output
-        # type: the kernel then does its arithmetic in float64 and rounds once on store (faster
-        # than float32 arithmetic mixed with float64 scalars, and more accurate)
-        shapes = guide_shapes(guides, s_count, b.guide_root_normal, b.guide_root_tangent, dtype=np.float64)
-        centres = self._centres(shapes, clump_offsets)
-        s = np.linspace(0.0, 1.0, s_count)
-        profile = _ramp(recipe["clumps"]["radius_profile"], s)
-        dev = recipe["deviations"]
-        envelope = s ** dev["power"]
-        modes = b.deviation.shape[1]
-        modes_table = np.sin((np.arange(modes)[:, None] + 0.5) * np.pi * s[None, :])
-        w = recipe["widths"]
-        width_profile = 1.0 + (w["tip_ratio"] - 1.0) * s ** w["taper_power"]
-        width_root = w["root"] * 1e-3 / self.meters_per_unit  # millimetres -> scene units
-
+        s_count = num_samples or self.recipe["output"]["points_per_child"]
         per_child = self._per_child(s_count, children)
         n = len(per_child["guide_indices"])
         out_points = np.empty((n, s_count, 3), dt)
         out_widths = np.empty((n, s_count), dt)
-        step = chunk or recipe["output"].get("chunk_children", 100_000)
-        mult = np.broadcast_to(np.asarray(width_multiplier, dt), (n,))
-        frame0 = np.ascontiguousarray(_frame_at_root(centres, np.arange(len(centres.points))))
-        soa = [
-            to_soa(a)
-            for a in (
-                shapes.points,
-                shapes.tangents,
-                shapes.normals,
-                shapes.binormals,
-                centres.points,
-                centres.normals,
-                centres.binormals,
-            )
-        ]
+        step = chunk or self.recipe["output"].get("chunk_children", 100_000)
+        shared, rows = self.kernel_inputs(
+            guide_points, num_samples=s_count, children=children, width_multiplier=width_multiplier
+        )
         scratch = make_scratch(s_count)
         for start in range(0, n, step):
             sl = slice(start, min(start + step, n))
-            interpolate_kernel(
-                *soa,
-                per_child["guide_indices"][sl],
-                per_child["guide_weights"][sl],
-                per_child["child_offsets"][sl],
-                per_child["clump_id"][sl],
-                per_child["clump_offset"][sl],
-                per_child["delta_local"][sl],
-                frame0,
-                profile,
-                per_child["combination"][sl],
-                per_child["deviation"][sl],
-                envelope,
-                modes_table,
-                shapes.lengths.astype(np.float64),
-                float(width_root),
-                np.ascontiguousarray(per_child["width_scale"][sl] * mult[sl], dt),
-                width_profile,
-                scratch,
-                out_points[sl],
-                out_widths[sl],
-            )
+            args = [a[sl] if i in rows else a for i, a in enumerate(shared)]
+            interpolate_kernel(*args, scratch, out_points[sl], out_widths[sl])
         return out_points, out_widths

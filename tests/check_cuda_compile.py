@@ -1,4 +1,4 @@
-"""Compile every GPU preview kernel for a real GPU's instruction set, with no GPU present.
+"""Compile every GPU kernel (the preview's and the animated preview's) for a real GPU, with no GPU present.
 
 numba's CUDA simulator (what CI runs) executes the kernels as Python: it never types them, so a
 kernel that numba-cuda cannot compile passes every simulator test. This check closes that gap on
@@ -6,8 +6,8 @@ any machine with numba-cuda and NVVM (``pip install 'numba-cuda[cu13]'``, or a C
 ``CUDA_HOME`` set), no GPU or driver needed:
 
 1. a child process renders small scenes through every path (opaque and translucent, 1 to 3
-   samples, AOVs, 1 and 16 PCF taps) under the simulator and records the argument types of every
-   kernel launch;
+   samples, AOVs, 1 and 16 PCF taps, and an animation's frames made on the device) under the
+   simulator and records the argument types of every kernel launch;
 2. this process compiles each kernel with those types to PTX for compute capability 9.0 (H100,
    H200) with the real numba-cuda: typing, lowering and NVVM's optimisation, as on a GPU (only
    ptxas, run by the driver when a kernel loads, is left).
@@ -71,8 +71,47 @@ def record(path: str) -> None:
         (translucent, PreviewSettings(**small, samples=3, aovs=("depth", "shadow"), shadow_taps=1)),
     ):
         gpu.render(scene, settings)
+    frames_on_the_gpu()
     with open(path, "wb") as f:
         pickle.dump(seen, f)
+
+
+def frames_on_the_gpu() -> None:
+    """An animation's frames with the children made on the device (hairtool.preview.gpu_frames):
+    a small head turn's bake, two frames, its meshes hidden (the simulator is slow on them)."""
+    import importlib.util
+
+    from hairtool import api
+    from tests.test_cuda_geometry import _meshes_hidden
+
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        spec = importlib.util.spec_from_file_location(
+            "make_sample", ROOT / "sample_assets" / "make_sample_groom.py"
+        )
+        make_sample = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(make_sample)
+        make_sample.main(
+            [
+                "-o",
+                str(tmp / "rest.usda"),
+                "--guides",
+                "20",
+                "--animated",
+                str(tmp / "turn.usda"),
+                "--frames",
+                "4",
+            ]
+        )
+        api.bake(
+            tmp / "rest.usda",
+            tmp / "baked.usdc",
+            overrides={"children.count": 12, "output.points_per_child": 5},
+        )
+        scene = _meshes_hidden(tmp / "baked.usdc", tmp / "scene.usda")
+        posed = _meshes_hidden(tmp / "turn.usda", tmp / "posed.usda")
+        settings = {"resolution": (16, 12), "samples": 1, "shadow_resolution": 16, "samples_per_span": 2}
+        api.preview_frames(scene, tmp / "f.#.png", [1, 2], guides=posed, settings=settings, device="cuda")
 
 
 def compile_all(path: str, cc: tuple[int, int]) -> int:

@@ -34,7 +34,8 @@ import (:mod:`hairtool.cache`).
 
 from __future__ import annotations
 
-import numpy as np
+import math
+
 from numba import njit
 
 from hairtool.kernels.threads import parallel_range
@@ -73,7 +74,7 @@ def seed_normal(tx, ty, tz, rx, ry, rz, sx, sy, sz, one, seed_tol):
     p2 = px * px + py * py + pz * pz
     r2 = rx * rx + ry * ry + rz * rz
     if r2 > zero and p2 > seed_tol * seed_tol * r2:
-        inv = one / np.sqrt(p2)
+        inv = one / math.sqrt(p2)
         return px * inv, py * inv, pz * inv
     # scalp normal, projected
     d = sx * tx + sy * ty + sz * tz
@@ -83,7 +84,7 @@ def seed_normal(tx, ty, tz, rx, ry, rz, sx, sy, sz, one, seed_tol):
     p2 = px * px + py * py + pz * pz
     s2 = sx * sx + sy * sy + sz * sz
     if s2 > zero and p2 > seed_tol * seed_tol * s2:
-        inv = one / np.sqrt(p2)
+        inv = one / math.sqrt(p2)
         return px * inv, py * inv, pz * inv
     # fixed axis least aligned with T (|T.e| <= 1/sqrt(3), so the projection has length >= 0.81)
     ax = abs(tx)
@@ -101,7 +102,7 @@ def seed_normal(tx, ty, tz, rx, ry, rz, sx, sy, sz, one, seed_tol):
         px = -tz * tx
         py = -tz * ty
         pz = one - tz * tz
-    inv = one / np.sqrt(px * px + py * py + pz * pz)
+    inv = one / math.sqrt(px * px + py * py + pz * pz)
     return px * inv, py * inv, pz * inv
 
 
@@ -114,7 +115,7 @@ def _unit_normal(ux, uy, uz, nx, ny, nz, one, seed_tol):
     pz = nz - d * uz
     p2 = px * px + py * py + pz * pz
     if p2 > (one + one) ** -2:
-        inv = one / np.sqrt(p2)
+        inv = one / math.sqrt(p2)
         return px * inv, py * inv, pz * inv
     zero = one - one
     return seed_normal(ux, uy, uz, nx, ny, nz, zero, zero, zero, one, seed_tol)
@@ -343,7 +344,7 @@ def fix_tangents(pts, tan, start, stop, lo, hi, fx, fy, fz, pos_tol2):
             dz = pts[j, 2] - pts[i, 2]
             d2 = dx * dx + dy * dy + dz * dz
             if d2 > pos_tol2:
-                inv = np.sqrt(d2) ** -1
+                inv = math.sqrt(d2) ** -1
                 tan[i, 0] = dx * inv
                 tan[i, 1] = dy * inv
                 tan[i, 2] = dz * inv
@@ -358,7 +359,7 @@ def fix_tangents(pts, tan, start, stop, lo, hi, fx, fy, fz, pos_tol2):
             dz = pts[i, 2] - pts[j, 2]
             d2 = dx * dx + dy * dy + dz * dz
             if d2 > pos_tol2:
-                inv = np.sqrt(d2) ** -1
+                inv = math.sqrt(d2) ** -1
                 tan[i, 0] = dx * inv
                 tan[i, 1] = dy * inv
                 tan[i, 2] = dz * inv
@@ -395,7 +396,7 @@ def _polyline_tangents_kernel_part(start, stop, worker, points, offsets, fallbac
                 dz = points[hi, 2] - points[lo, 2]
                 d2 = dx * dx + dy * dy + dz * dz
                 if d2 > pos_tol2:
-                    inv = one / np.sqrt(d2)
+                    inv = one / math.sqrt(d2)
                     out_tan[i, 0] = dx * inv
                     out_tan[i, 1] = dy * inv
                     out_tan[i, 2] = dz * inv

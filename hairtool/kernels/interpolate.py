@@ -26,6 +26,20 @@ def make_scratch(num_samples: int) -> np.ndarray:
     return np.zeros((thread_rows(), 6, padded), np.float64)
 
 
+@nb.njit(cache=True, fastmath=True, _nrt=False, inline="always")
+def guide_term(m, mt, mn, mb, w, u, v, p, t, n, b):
+    """One guide's share of a child's coordinate at a sample: m (p + o_t T) + (m o_n + w du) N +
+    (m o_b + w dv) B, with m = w (1 - combination) and mt, mn, mb = m o (the kernels' inner sum;
+    the CPU kernel inlines it into its vectorized row loops, the GPU kernel calls its device twin)."""
+    return (m * p + mt * t) + ((mn + w * u) * n + (mb + w * v) * b)
+
+
+@nb.njit(cache=True, fastmath=True, _nrt=False, inline="always")
+def clump_term(alpha, cp, da, prof, ux, uy, cn, cb):
+    """The clump's share of a child's coordinate at a sample: alpha c + alpha delta + r (u N + v B)."""
+    return (alpha * cp + da) + prof * (ux * cn + uy * cb)
+
+
 @nb.njit(cache=True, nogil=True, fastmath=True, _nrt=False)
 def _interpolate_kernel_part(
     start,
@@ -105,10 +119,10 @@ def _interpolate_kernel_part(
             for s in range(n_samples):
                 u = du[s]
                 v = dv[s]
-                s0 = (m0 * p0[s] + mt0 * t0[s]) + ((mn0 + w0 * u) * n0[s] + (mb0 + w0 * v) * b0[s])
-                s1 = (m1 * p1[s] + mt1 * t1[s]) + ((mn1 + w1 * u) * n1[s] + (mb1 + w1 * v) * b1[s])
-                s2 = (m2 * p2[s] + mt2 * t2[s]) + ((mn2 + w2 * u) * n2[s] + (mb2 + w2 * v) * b2[s])
-                sc = (alpha * cp[s] + da) + profile[s] * (ux * cn[s] + uy * cb[s])
+                s0 = guide_term(m0, mt0, mn0, mb0, w0, u, v, p0[s], t0[s], n0[s], b0[s])
+                s1 = guide_term(m1, mt1, mn1, mb1, w1, u, v, p1[s], t1[s], n1[s], b1[s])
+                s2 = guide_term(m2, mt2, mn2, mb2, w2, u, v, p2[s], t2[s], n2[s], b2[s])
+                sc = clump_term(alpha, cp[s], da, profile[s], ux, uy, cn[s], cb[s])
                 acc[s] = (s0 + s1) + (s2 + sc)
         ax = scratch[tid, 2]
         ay = scratch[tid, 3]

@@ -24,6 +24,8 @@ first control point, so a groom far from the origin keeps its precision in float
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -202,7 +204,7 @@ def _eval_span(q, o, i, s, w0, w1, w2, w3, g0, g1, g2, one, deriv_tol2):
     ez = g0 * (bz - az) + g1 * (cz - bz) + g2 * (dz - cz)
     t2 = ex * ex + ey * ey + ez * ez
     ok = t2 > deriv_tol2
-    inv = one / np.sqrt(t2)
+    inv = one / math.sqrt(t2)
     zero = one - one
     o[_T * ROW + s] = ex * inv if ok else zero
     o[(_T + 1) * ROW + s] = ey * inv if ok else zero
@@ -251,7 +253,7 @@ def _chord_tangent(sc, end, k, ns, num, pos_tol2):
         dz = sc[(_P + 2) * ROW + b] - sc[(_P + 2) * ROW + a]
         d2 = dx * dx + dy * dy + dz * dz
         if d2 > pos_tol2:
-            inv = np.sqrt(d2) ** -1
+            inv = math.sqrt(d2) ** -1
             sc[_T * ROW + dst] = dx * inv
             sc[(_T + 1) * ROW + dst] = dy * inv
             sc[(_T + 2) * ROW + dst] = dz * inv
@@ -578,7 +580,7 @@ def _lane_chord(sc, lane, end, num, pos_tol2):
         dz = sc[(b * _NR + _LP + 2) * LANES + lane] - sc[(a * _NR + _LP + 2) * LANES + lane]
         d2 = dx * dx + dy * dy + dz * dz
         if d2 > pos_tol2:
-            inv = np.sqrt(d2) ** -1
+            inv = math.sqrt(d2) ** -1
             sc[(end * _NR + _LT) * LANES + lane] = dx * inv
             sc[(end * _NR + _LT + 1) * LANES + lane] = dy * inv
             sc[(end * _NR + _LT + 2) * LANES + lane] = dz * inv
@@ -687,7 +689,7 @@ def _lane_batch(
                 ez = g0 * (bz - az) + g1 * (cz - bz) + g2 * (dz - cz)
                 t2 = ex * ex + ey * ey + ez * ez
                 ok = t2 > tol[LANES + lane]
-                inv = one / np.sqrt(t2)
+                inv = one / math.sqrt(t2)
                 o[_LT * LANES + lane] = ex * inv if ok else zero
                 o[(_LT + 1) * LANES + lane] = ey * inv if ok else zero
                 o[(_LT + 2) * LANES + lane] = ez * inv if ok else zero
@@ -978,7 +980,7 @@ def _tessellate_curve(
             tz = g0 * e0z + g1 * e1z + g2 * e2z
             t2 = tx * tx + ty * ty + tz * tz
             if t2 > deriv_tol2:
-                inv = one / np.sqrt(t2)
+                inv = one / math.sqrt(t2)
                 out_tangents[idx, 0] = tx * inv
                 out_tangents[idx, 1] = ty * inv
                 out_tangents[idx, 2] = tz * inv

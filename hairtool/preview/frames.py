@@ -224,6 +224,13 @@ def preview_frames(
         facing = posed_facing(guides0, first_mesh, scene.up_axis)
     _check_memory(scene.resolution, settings.samples, info.get("settings_from", {}).get("resolution"))
 
+    # on the GPU, one bake and nothing else: its children interpolated and tessellated there too
+    device_hair = None
+    if ran == "cuda" and len(baked) == 1 and not curves:
+        from hairtool.preview.gpu import default_renderer
+        from hairtool.preview.gpu_frames import GpuFrames
+
+        device_hair = GpuFrames(default_renderer())
     pool = ThreadPoolExecutor(max_workers=max(1, int(writers)), thread_name_prefix="hairtool-write")
     pending = []
     per_frame = []
@@ -249,17 +256,19 @@ def preview_frames(
                 times["read"] = time.perf_counter() - t0
                 t1 = time.perf_counter()
                 frame_curves = list(curves)
+                chosen = {}
                 for b in baked:
                     pts = points[b.path][index]
                     thresholds, num_levels = levels[b.path]
                     eye = shot.camera.position if fixed_camera is None else fixed_camera.position
                     centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0)) if len(pts) else np.zeros(3)
-                    level = choose_level(
+                    chosen[b.path] = choose_level(
                         thresholds, float(np.linalg.norm(centre - eye)), num_levels, settings.lod
                     )
-                    frame_curves.append(
-                        interpolated_curves(replace(b, guide_points=pts, level=level), interpolators[b.path])
-                    )
+                    if device_hair is None or (fixed_camera is None and info.get("cameras")):
+                        # the CPU's curves (on the GPU path: the first frame's, for the framing)
+                        level_b = replace(b, guide_points=pts, level=chosen[b.path])
+                        frame_curves.append(interpolated_curves(level_b, interpolators[b.path]))
                 times["interpolate"] = time.perf_counter() - t1
             else:
                 shot, frame_curves, _ = read_scene(
@@ -272,17 +281,25 @@ def preview_frames(
                     fixed_camera = _framed(shot, frame_curves, facing, settings)[0][1]
                 shot = replace(shot, camera=fixed_camera)
             t2 = time.perf_counter()
-            shot = replace(
-                shot,
-                hair=hair_prims(
+            if device_hair is not None:
+                # interpolation and tessellation on the GPU (only the guides' shapes go up)
+                b = baked[0]
+                made = device_hair.hair(
+                    b, interpolators[b.path], chosen[b.path], points[b.path][index], settings
+                )
+                made = replace(made, source=tuple(info.get("hair_prims", ())), lod=info.get("lod", -1))
+                times["interpolate"] = device_hair.last["pose"] + device_hair.last["setup"]
+                times["tessellate"] = device_hair.last["device"]
+            else:
+                made = hair_prims(
                     frame_curves,
                     settings,
                     meters_per_unit=shot.meters_per_unit,
                     source=info.get("hair_prims", ()),
                     lod=info.get("lod", -1),
-                ),
-            )
-            times["tessellate"] = time.perf_counter() - t2
+                )
+                times["tessellate"] = time.perf_counter() - t2
+            shot = replace(shot, hair=made)
             shot = _with_defaults(shot)
             t3 = time.perf_counter()
             plan = plan_render(shot, settings)

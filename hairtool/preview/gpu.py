@@ -22,7 +22,7 @@ from __future__ import annotations
 import importlib.util
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -155,6 +155,7 @@ class GpuRenderer:
         self._buffers: dict[str, tuple] = {}
         self._hair_of = None
         self._hair: dict = {}
+        self._hair_static = None
         self._consts: dict[str, object] = {}
         self._tri_cache: dict = {}
         self.last = GpuTimings()
@@ -217,30 +218,49 @@ class GpuRenderer:
         kernel[int(count), 8 if self.simulated else self.k.TRI_THREADS](*args)
 
     def hair_arrays(self, hair) -> dict:
-        """The hair's arrays on the device (uploaded once per HairPrims object)."""
+        """The hair's arrays on the device (uploaded once per HairPrims object). Points, tangents
+        and widths that are device arrays already (an animation's frames made on the GPU,
+        :mod:`hairtool.preview.gpu_frames`) are used where they are; the strand and segment arrays
+        are uploaded once per set of those array objects (the frames of one animation share them)."""
         if self._hair_of is hair:
             return self._hair
         from hairtool.preview.render import segment_runs
 
-        runs = segment_runs(hair)
-
         def up(name, values, dtype):
+            if hasattr(values, "copy_to_host"):  # a device array (numba's, or the simulator's)
+                return values
             return self.upload("hair." + name, np.asarray(values, dtype=dtype))
 
+        key = (
+            hair.offsets,
+            hair.colors,
+            hair.opacity,
+            hair.strand_ids,
+            hair.segment_start,
+            hair.segment_curve,
+            hair.segment_last,
+        )
+        static = self._hair_static
+        if static is None or not all(a is b for a, b in zip(key, static[0], strict=True)):
+            runs = segment_runs(hair)
+            arrays = {
+                "offsets": up("offsets", hair.offsets, np.int64),
+                "colors": up("colors", hair.colors.reshape(-1, 3), np.float32),
+                "opacity": up("opacity", hair.opacity.reshape(-1), np.float32),
+                "strand_ids": up("strand_ids", hair.strand_ids, np.int64),
+                "seg_start": up("seg_start", hair.segment_start, np.int64),
+                "seg_curve": up("seg_curve", hair.segment_curve, np.int32),
+                "seg_last": up("seg_last", hair.segment_last, np.uint8),
+                "runs": up("runs", runs, np.int64),
+                "num_runs": int(len(runs)) if hair.num_segments else 0,
+            }
+            static = self._hair_static = (key, arrays)  # (the arrays kept: compared by identity)
         self._hair = {
             "points": up("points", hair.points, np.float32),
             "tangents": up("tangents", hair.tangents, np.float32),
             "widths": up("widths", hair.widths, np.float32),
-            "offsets": up("offsets", hair.offsets, np.int64),
-            "colors": up("colors", hair.colors.reshape(-1, 3), np.float32),
-            "opacity": up("opacity", hair.opacity.reshape(-1), np.float32),
-            "strand_ids": up("strand_ids", hair.strand_ids, np.int64),
-            "seg_start": up("seg_start", hair.segment_start, np.int64),
-            "seg_curve": up("seg_curve", hair.segment_curve, np.int32),
-            "seg_last": up("seg_last", hair.segment_last, np.uint8),
-            "runs": up("runs", runs, np.int64),
+            **static[1],
         }
-        self._hair["num_runs"] = int(len(runs)) if hair.num_segments else 0
         self._hair_of = hair
         return self._hair
 
@@ -777,6 +797,8 @@ def render_on(device: str, scene: PreviewScene, settings: PreviewSettings, plan:
         try:
             return render_gpu(scene, settings, plan), "cuda", None
         except GpuUnsupported as exc:
+            if hasattr(scene.hair, "to_host"):  # hair made on the device (gpu_frames.DeviceHair)
+                scene = replace(scene, hair=scene.hair.to_host())
             return render(scene, settings, plan), "cpu", f"warning: {exc}; rendered on the CPU"
     return render(scene, settings, plan), "cpu", None
 

@@ -158,6 +158,22 @@ def _spread_bits(v: np.ndarray) -> np.ndarray:
     return (v | (v << np.uint64(2))) & np.uint64(0x09249249)
 
 
+def spatial_order(hair: HairPrims) -> np.ndarray:
+    """(C,) the strands' order by the Morton code of each strand's middle vertex (stable)."""
+    counts = np.diff(hair.offsets)
+    if hair.num_strands < 2 or not len(hair.points):
+        return np.arange(hair.num_strands)
+    mid = hair.points[hair.offsets[:-1] + counts // 2].astype(np.float64)
+    lo, hi = mid.min(axis=0), mid.max(axis=0)
+    q = np.clip((mid - lo) / np.maximum(hi - lo, 1e-30) * 1023.0, 0, 1023).astype(np.uint64)
+    code = (
+        _spread_bits(q[:, 0])
+        | (_spread_bits(q[:, 1]) << np.uint64(1))
+        | (_spread_bits(q[:, 2]) << np.uint64(2))
+    )
+    return np.argsort(code, kind="stable")
+
+
 def spatially_ordered(hair: HairPrims) -> HairPrims:
     """The same strands reordered by the Morton code of each strand's middle vertex.
 
@@ -168,15 +184,7 @@ def spatially_ordered(hair: HairPrims) -> HairPrims:
     counts = np.diff(hair.offsets)
     if hair.num_strands < 2 or not len(hair.points):
         return hair
-    mid = hair.points[hair.offsets[:-1] + counts // 2].astype(np.float64)
-    lo, hi = mid.min(axis=0), mid.max(axis=0)
-    q = np.clip((mid - lo) / np.maximum(hi - lo, 1e-30) * 1023.0, 0, 1023).astype(np.uint64)
-    code = (
-        _spread_bits(q[:, 0])
-        | (_spread_bits(q[:, 1]) << np.uint64(1))
-        | (_spread_bits(q[:, 2]) << np.uint64(2))
-    )
-    order = np.argsort(code, kind="stable")
+    order = spatial_order(hair)
     if np.array_equal(order, np.arange(len(order))):
         return hair
     new_counts = counts[order]
