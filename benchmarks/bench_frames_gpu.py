@@ -4,7 +4,7 @@ JSON object).
 - **interpolation kernel**: 100k children x 16 points from 200 guides (the sample groom, every mode
   on), ``cuda_geometry.interpolate_kernel``, CUDA events, median of ``--repeat``: points/s;
 - **tessellation kernel**: 100k curves x 16 control points (uniform B-splines), 4 samples per span,
-  with rotation-minimizing frames (and without), ``cuda_geometry.tessellate_kernel``: vertices/s;
+  with rotation-minimizing frames (and without), ``cuda_geometry.tessellate_kernel`` (``tessellate_points_kernel``): vertices/s;
 - **head turn**: the sample's head-turn animation (``--frames`` frames at 24 fps), baked with
   ``--children`` children, ``preview --frames`` at ``--size``^2 with the key light's shadow map, on
   the GPU (the children interpolated and tessellated on the device): frames/s of the frame loop
@@ -120,9 +120,8 @@ def tessellation_rows(repeat: int, curves: int) -> list[dict]:
     for frames in (True, False):
 
         def launch(frames=frames, threads=128):
-            K.tessellate_kernel[-(-c // threads), threads](
-                *common, *outs[:2], *(outs[2:] if frames else [None, None])
-            )
+            kernel = K.tessellate_kernel if frames else K.tessellate_points_kernel
+            kernel[-(-c // threads), threads](*common, *(outs if frames else outs[:2]))
 
         ms = _events_ms(cuda, launch, repeat)
         got = outs[0].copy_to_host()

@@ -120,7 +120,7 @@ def test_tessellation_kernel_matches_the_cpu_kernel(frames, pin_ends, monkeypatc
     offsets = np.zeros(n + 1, np.int64)
     np.cumsum(curves.counts, out=offsets[1:])
     _launch(
-        K.tessellate_kernel,
+        K.tessellate_kernel if frames else K.tessellate_points_kernel,
         n,
         cuda.to_device(curves.points),
         cuda.to_device(offsets),
@@ -136,7 +136,6 @@ def test_tessellation_kernel_matches_the_cpu_kernel(frames, pin_ends, monkeypatc
         cuda.to_device(zeros),
         cuda.to_device(geometry._consts(dt)),
         *out,
-        *([None, None] if not frames else []),
     )
     got = [o.copy_to_host() for o in out]
     names = ["points", "tangents"] + (["normals", "binormals"] if frames else [])

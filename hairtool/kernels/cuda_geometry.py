@@ -8,10 +8,10 @@ GPU from the same Python functions (:func:`hairtool.kernels.cuda_shared.device`)
   :func:`hairtool.kernels.interpolate.guide_term` of its three guides plus
   :func:`~hairtool.kernels.interpolate.clump_term`, the deviation summed over the modes in the CPU
   kernel's order (the CPU kernel runs the same two functions inlined in its vectorized row loops);
-- :func:`tessellate_kernel`: one thread per curve running the CPU's general path
-  (:func:`hairtool.kernels.tessellate._tessellate_curve`: B-spline spans, tangents, vanishing
-  derivatives, double-reflection frames), the CPU's vectorized float32 lane batches left out (they
-  compute the same values by another loop order);
+- :func:`tessellate_kernel` (:func:`tessellate_points_kernel` without frames): one thread per curve
+  running the CPU's general path (:func:`hairtool.kernels.tessellate._tessellate_curve`: B-spline
+  spans, tangents, vanishing derivatives, double-reflection frames), the CPU's vectorized float32
+  lane batches left out (they compute the same values by another loop order);
 - :func:`gather_rows_kernel`, :func:`widths_rows_kernel`, :func:`clamp_widths_kernel`: the pinned
   ends' repeated points and widths, the widths evaluated with the basis as points;
 - :func:`bounds_kernel`: the finite min/max of the points (the light views frame the scene's box).
@@ -158,9 +158,10 @@ def tessellate_kernel(
     out_normals,
     out_binormals,
 ):
-    """Tessellate curve c per thread: :func:`hairtool.kernels.tessellate._tessellate_curve`'s general
-    path (arguments as :func:`hairtool.kernels.tessellate.tessellate_kernel`; out_normals and
-    out_binormals None without frames)."""
+    """Tessellate curve c per thread, with rotation-minimizing frames:
+    :func:`hairtool.kernels.tessellate._tessellate_curve`'s general path (arguments as
+    :func:`hairtool.kernels.tessellate.tessellate_kernel`). Without frames:
+    :func:`tessellate_points_kernel` (a real GPU takes no ``None`` argument; the simulator does)."""
     c = cuda.grid(1)
     if c >= basis.shape[0]:
         return
@@ -185,6 +186,53 @@ def tessellate_kernel(
         out_tangents,
         out_normals,
         out_binormals,
+    )
+
+
+@cuda.jit(**KERNEL)
+def tessellate_points_kernel(
+    points,
+    offsets,
+    basis,
+    out_offsets,
+    weights,
+    dweights,
+    k,
+    pin_ends,
+    linear_as_bspline,
+    fallback,
+    reference,
+    root_normals,
+    consts,
+    out_points,
+    out_tangents,
+):
+    """:func:`tessellate_kernel` without frames: points and tangents only (the frame code is
+    dropped before typing, as on the CPU)."""
+    c = cuda.grid(1)
+    if c >= basis.shape[0]:
+        return
+    tessellate_curve(
+        c,
+        points,
+        offsets,
+        basis,
+        out_offsets,
+        weights,
+        dweights,
+        k,
+        pin_ends,
+        linear_as_bspline,
+        fallback,
+        reference,
+        root_normals,
+        consts,
+        None,
+        0,
+        out_points,
+        out_tangents,
+        None,
+        None,
     )
 
 

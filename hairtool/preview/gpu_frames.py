@@ -175,15 +175,15 @@ class GpuFrames:
         tangents = g.buffer(lv.tag + ".tangents", (lv.total, 3), np.float32)
         w32, dw32, fb32, z32, c32 = lv.tables[np.float32]
         self._launch(
-            k.tessellate_kernel, lv.n, cpts, lv.curve_offsets, lv.basis, lv.out_offsets, w32, dw32, lv.k,
-            False, False, fb32, z32, z32, c32, points, tangents, None, None,
+            k.tessellate_points_kernel, lv.n, cpts, lv.curve_offsets, lv.basis, lv.out_offsets, w32, dw32,
+            lv.k, False, False, fb32, z32, z32, c32, points, tangents,
         )  # fmt: skip
         wpts = g.buffer(lv.tag + ".width_samples", (lv.total, 3), np.float64)
         wtan = g.buffer(lv.tag + ".width_tangents", (lv.total, 3), np.float64)
         w64, dw64, fb64, z64, c64 = lv.tables[np.float64]
         self._launch(
-            k.tessellate_kernel, lv.n, cw, lv.curve_offsets, lv.basis, lv.out_offsets, w64, dw64, lv.k,
-            False, False, fb64, z64, z64, c64, wpts, wtan, None, None,
+            k.tessellate_points_kernel, lv.n, cw, lv.curve_offsets, lv.basis, lv.out_offsets, w64, dw64,
+            lv.k, False, False, fb64, z64, z64, c64, wpts, wtan,
         )  # fmt: skip
         widths = g.buffer(lv.tag + ".widths", (lv.total,), np.float32)
         self._launch(k.clamp_widths_kernel, lv.total, wpts, widths)
