@@ -188,9 +188,22 @@ KNOBS: dict[str, Knob] = {
             "alpha at 16 x 16 samples per pixel with the k-buffer (k = 16): each strand's exact ribbon area, "
             "composited with exact transmittance (checked against alpha to coverage at 16 x 16 and 32 x 32)",
             "bin + raster",
-            "alpha RMSE",
-            "the coverage a preview is judged by; alpha to coverage's thresholds are random per strand and "
-            "pixel, so its error is noise that falls as 1/n",
+            "mean |alpha error|",
+            "the coverage a preview is judged by; alpha to coverage's thresholds are stratified per strand "
+            "and pixel, but each sample keeps or drops a fragment whole, so its error is quantization "
+            "noise that falls as 1/n",
+        ),
+        Knob(
+            "coverage, analytic",
+            "preview",
+            "accuracy",
+            "samples (blending = analytic, the default for opaque hair)",
+            "the same as alpha to coverage's: alpha at 16 x 16 samples per pixel, k-buffer with k = 16",
+            "bin + raster",
+            "mean |alpha error|",
+            "each sample's alpha is 1 - prod(1 - alpha_i) over every fragment in front of the mesh (exact "
+            "for strands that cross at random, in any order), its colour the alpha-to-coverage choice: "
+            "converged at few samples at alpha to coverage's cost",
         ),
         Knob(
             "coverage, k-buffer",
@@ -199,7 +212,7 @@ KNOBS: dict[str, Knob] = {
             "samples (blending = kbuffer)",
             "the same as alpha to coverage's: alpha at 16 x 16 samples per pixel, k-buffer with k = 16",
             "bin + vertex_shading + raster",
-            "alpha RMSE",
+            "mean |alpha error|",
             "analytic coverage of each strand, blended in depth order: converged at few samples",
         ),
         Knob(

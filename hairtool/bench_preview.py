@@ -180,6 +180,12 @@ def rgb_rmse(img: Image, ref: Image, mask: np.ndarray) -> float:
     return float(np.sqrt(np.mean(d**2))) if d.size else 0.0
 
 
+def alpha_mean_abs(img: Image, ref: Image, mask: np.ndarray) -> float:
+    """Mean |alpha - reference alpha| over the mask (the coverage error a compositor sees)."""
+    d = (img.alpha - ref.alpha)[mask]
+    return float(np.mean(np.abs(d))) if d.size else 0.0
+
+
 def alpha_rmse(img: Image, ref: Image, mask: np.ndarray) -> float:
     d = (img.alpha - ref.alpha)[mask]
     return float(np.sqrt(np.mean(d**2))) if d.size else 0.0
@@ -364,11 +370,12 @@ def preview_knobs(sub: PreviewSubject, repeat: int, quick: bool = False) -> list
     cov_mask = covered(cov_ref)
 
     def coverage_errors(v, img, fb):
-        e = alpha_rmse(img, cov_ref, cov_mask)
+        e = alpha_mean_abs(img, cov_ref, cov_mask)
         bias = float(img.alpha[cov_mask].sum() / max(cov_ref.alpha[cov_mask].sum(), 1e-12) - 1.0)
         return (
             e,
-            f"coverage {bias:+.2%} against the reference's",
+            f"coverage {bias:+.2%} against the reference's, alpha RMSE "
+            f"{alpha_rmse(img, cov_ref, cov_mask):.4f}",
             {
                 "error2": bias,
                 "error2_unit": "total coverage bias",
@@ -377,13 +384,17 @@ def preview_knobs(sub: PreviewSubject, repeat: int, quick: bool = False) -> list
 
     for knob, blending, ns in (
         ("coverage, alpha to coverage", "alpha_to_coverage", counts),
+        ("coverage, analytic", "analytic", counts),  # what "auto" gives opaque hair
         ("coverage, k-buffer", "kbuffer", counts if quick else (1, 2, 4, 8)),  # it converges at few samples
     ):
         run(
             knob,
             [
                 Variant(
-                    str(n), replace(base, samples=n, blending=blending), scene=bare, default=n == base.samples
+                    str(n),
+                    replace(base, samples=n, blending=blending),
+                    scene=bare,
+                    default=n == base.samples and blending == "analytic",
                 )
                 for n in ns
             ],
@@ -545,7 +556,8 @@ def presets() -> dict[str, dict]:
 
 
 def _label(s: dict) -> str:
-    blend = "a2c" if s["blending"] == "alpha_to_coverage" else f"kbuffer k={s['kbuffer_size']}"
+    names = {"alpha_to_coverage": "a2c", "analytic": "analytic"}
+    blend = names.get(s["blending"], f"kbuffer k={s['kbuffer_size']}")
     return f"{s['samples']}x{s['samples']}, {s['shadow_taps']} taps, map {s['shadow_resolution']}, {blend}"
 
 
@@ -562,20 +574,20 @@ def budget_table(sub: PreviewSubject, repeat: int = 3, quick: bool = False) -> d
             "samples": (1, 2, 4),
             "shadow_taps": (1, 4, 16),
             "shadow_resolution": (512, 1024),
-            "blend": ("a2c", 4),
+            "blend": ("a2c", "analytic", 4),
         }
     else:
         grid = {
             "samples": (1, 2, 3, 4),
             "shadow_taps": (1, 4, 16, 36),
             "shadow_resolution": (256, 512, 1024, 2048),
-            "blend": ("a2c", 1, 4, 8),
+            "blend": ("a2c", "analytic", 1, 4, 8),
         }
 
     def settings_of(values: dict):
         res = int(values["shadow_resolution"])
         scale = res / base.shadow_resolution
-        blend = values.get("blending", "alpha_to_coverage")
+        blend = values.get("blending", "analytic")
         return replace(
             base,
             samples=int(values["samples"]),
@@ -591,12 +603,16 @@ def budget_table(sub: PreviewSubject, repeat: int = 3, quick: bool = False) -> d
     for s, t, r, b in itertools.product(*grid.values()):
         values = {"samples": s, "shadow_taps": t, "shadow_resolution": r}
         values.update(
-            {"blending": "alpha_to_coverage"} if b == "a2c" else {"blending": "kbuffer", "kbuffer_size": b}
+            {"blending": "alpha_to_coverage"}
+            if b == "a2c"
+            else {"blending": "analytic"}
+            if b == "analytic"
+            else {"blending": "kbuffer", "kbuffer_size": b}
         )
         st = settings_of(values)
         configs[_label(_plain(st))] = st
     marks: dict[str, str] = {}
-    default = replace(base, blending="alpha_to_coverage")  # what "auto" gives opaque hair
+    default = replace(base, blending="analytic")  # what "auto" gives opaque hair
     configs.setdefault(_label(_plain(default)), default)
     marks[_label(_plain(default))] = "defaults"
     shipped = presets()
@@ -712,8 +728,8 @@ def _front(entries: list[dict]) -> None:
 
 def _work(s: dict) -> tuple:
     """Each knob's work, in an order where more is never cheaper: samples, taps, map size, blending
-    (alpha to coverage, then the k-buffer by its layers)."""
-    blend = 0 if s["blending"] == "alpha_to_coverage" else 1 + s["kbuffer_size"]
+    (alpha to coverage, analytic coverage, then the k-buffer by its layers)."""
+    blend = {"alpha_to_coverage": 0, "analytic": 1}.get(s["blending"], 2 + s["kbuffer_size"])
     return s["samples"], s["shadow_taps"], s["shadow_resolution"], blend
 
 

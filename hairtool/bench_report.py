@@ -116,12 +116,12 @@ def _markdown(report: Report) -> list[str]:
             "## Coverage (alpha) against samples and blending",
             "",
             f"Hair alone (meshes removed, so alpha is the hair's coverage everywhere); reference: "
-            f"{KNOBS['coverage, alpha to coverage'].reference}. Error: alpha RMSE over the pixels the "
-            "reference "
-            "covers; bias: the total coverage against the reference's (negative: thinner hair).",
+            f"{KNOBS['coverage, alpha to coverage'].reference}. Error: mean |alpha error| over the pixels "
+            "the reference covers (the alpha RMSE is in the JSON rows' notes); bias: the total coverage "
+            "against the reference's (negative: thinner hair).",
             "",
-            "| scene | blending | samples | alpha RMSE | coverage bias | bin + raster s | vs previous | GPU "
-            "s | default |",
+            "| scene | blending | samples | mean abs alpha error | coverage bias | bin + raster s "
+            "| vs previous | GPU s | default |",
             "|---|---|---|---|---|---|---|---|---|",
         ]
         for r in cov:
@@ -441,7 +441,7 @@ def _plots(report: Report, out_dir: str) -> list[str]:
         fig, ax = plt.subplots(figsize=(5.5, 3.6))
         for g, k in dict.fromkeys((r.groom, r.knob) for r in cov):
             gs = [r for r in cov if r.groom == g and r.knob == k]
-            style = "o-" if "alpha to coverage" in k else "s--"
+            style = "o-" if "alpha to coverage" in k else "^-" if "analytic" in k else "s--"
             ax.plot(
                 [int(r.setting) for r in gs],
                 [max(r.error, 1e-12) for r in gs],
@@ -450,7 +450,7 @@ def _plots(report: Report, out_dir: str) -> list[str]:
                 label=f"{g}, {k.split(', ', 1)[1]}",
             )
         ax.set_xlabel("n (n x n samples per pixel)")
-        ax.set_ylabel("alpha RMSE against 16 x 16")
+        ax.set_ylabel("mean |alpha error| against 16 x 16")
         ax.set_yscale("log")
         ax.legend(fontsize=7)
         ax.set_title("hair coverage against samples and blending", fontsize=9)

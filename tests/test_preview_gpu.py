@@ -105,10 +105,17 @@ def test_device_functions_are_compiled_from_the_cpu_helpers():
 
 @pytest.mark.parametrize(
     ("perspective", "blending", "opacity", "samples"),
-    [(True, "alpha_to_coverage", 0.8, 2), (False, "alpha_to_coverage", 1.0, 1), (True, "kbuffer", 0.7, 1)],
+    [
+        (True, "alpha_to_coverage", 0.8, 2),
+        (False, "alpha_to_coverage", 1.0, 1),
+        (True, "kbuffer", 0.7, 1),
+        (True, "analytic", 1.0, 2),
+        (False, "analytic", 0.8, 1),
+    ],
 )
 def test_gpu_matches_cpu_on_the_twin_scene(gpu, perspective, blending, opacity, samples):
-    """Thin, wide and zero-width strands over a triangle: alpha to coverage and the k-buffer."""
+    """Thin, wide and zero-width strands over a triangle: alpha to coverage, analytic coverage and
+    the k-buffer."""
     scene = _twin_scene(perspective, opacity)
     settings = replace(QUIET, samples=samples, blending=blending, kbuffer_size=2)
     cpu, got = _both(gpu, scene, settings)

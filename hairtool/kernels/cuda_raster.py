@@ -68,6 +68,9 @@ TAIL_BITS = 32
 TAIL_SCALE = float(1 << TAIL_BITS)
 #: -log(transmittance) of one tail fragment is capped here (alpha 1: exp(-64) = 1.6e-28).
 TAIL_MAX_DEPTH = 64.0
+#: Analytic coverage: a sample whose -log(transmittance) sum reaches this (fixed point) is fully
+#: covered (``raster_hair.SATURATED``): past it no fragment adds, and whichever had, the alpha is 1.
+SATURATED_DEPTH = int(-math.log(_rh.SATURATED) * TAIL_SCALE)
 
 # ---------------------------------------------------------------------------------------- shared
 project_point = device(_rh.project_point)
@@ -468,7 +471,10 @@ def _hair_fragment(
     (ix, iy): the decisions of ``raster_hair._fragment``, its per-sample state the GPU's.
 
     phase 0 (alpha to coverage): atomicMin of its key into vbuf when its alpha passes the sample's
-    threshold. phase 1 (k-buffer, keys): inserted into the sample's k smallest keys (an atomicMin
+    threshold. phase 3 (analytic coverage), when nearer than the mesh: -log(1 - alpha) added to the
+    sample's sum (tail[.., 0], fixed point) until it saturates, its key into kbuf[.., 1] (the
+    nearest) and, when it passes the threshold, into kbuf[.., 0] (the kept: the colour).
+    phase 1 (k-buffer, keys): inserted into the sample's k smallest keys (an atomicMin
     cascade) when nearer than the mesh there. phase 2 (k-buffer, attributes): a kept fragment writes
     its alpha and parameter; every other one goes into the sample's tail.
     width_px: the image width in pixels; n: samples per pixel side; n2 = float(n * n); rot_scale: the
@@ -478,6 +484,29 @@ def _hair_fragment(
         return
     key = depth_key(tt, z0, z1, iz0, iz1, persp)
     if key > key_near or key < key_far:
+        return
+    if phase == 3:
+        z = key_depth(key, persp)
+        if opacity_per_vertex:
+            alpha *= op_a + (param_at(tt, z, iz1, ta, tb, persp)) * (op_b - op_a)
+        else:
+            alpha *= op_a
+        if alpha < MIN_ALPHA:
+            return
+        vkey = pack_key(z, id_base + k)
+        if vkey >= mesh_buf[iy, ix]:  # behind (or at) the opaque mesh of this sample
+            return
+        if tail[iy, ix, 0] < SATURATED_DEPTH:
+            depth = min(-math.log(max(1.0 - alpha, 1e-30)), TAIL_MAX_DEPTH)
+            cuda.atomic.add(tail, (iy, ix, 0), to_fixed(depth))
+        elif vkey >= kbuf[iy, ix, 0]:  # saturated, and behind the kept: changes nothing
+            return
+        if vkey < kbuf[iy, ix, 1]:
+            cuda.atomic.min(kbuf, (iy, ix, 1), vkey)
+        if vkey < kbuf[iy, ix, 0] and coverage_passes(
+            ix, iy, alpha, 0, 0, 0, 0, width_px, n, n2, rot_scale, hash_strand, lut_div, lut_mod
+        ):
+            cuda.atomic.min(kbuf, (iy, ix, 0), vkey)
         return
     if phase == 0 and not opacity_per_vertex:
         # alpha to coverage with one opacity per strand: the depth test first (a fragment behind the
@@ -539,7 +568,7 @@ def _hair_fragment(
         c0 = vertex_rgb[a, ch]
         cuda.atomic.add(tail, (iy, ix, ch), to_fixed(alpha * (c0 + u * (vertex_rgb[a + 1, ch] - c0))))
     cuda.atomic.add(tail, (iy, ix, 3), to_fixed(alpha))
-    cuda.atomic.add(tail, (iy, ix, 4), to_fixed(min(-math.log(max(1.0 - alpha, 0.0)), TAIL_MAX_DEPTH)))
+    cuda.atomic.add(tail, (iy, ix, 4), to_fixed(min(-math.log(max(1.0 - alpha, 1e-30)), TAIL_MAX_DEPTH)))
 
 
 @cuda.jit(**KERNEL)
@@ -614,7 +643,7 @@ def hair_kernel(
     op_a = opacity[a] if opacity_per_vertex else opacity[c]
     op_b = opacity[a + 1] if opacity_per_vertex else op_a
     hash_strand = np.uint64(strand_ids[c]) * np.uint64(0x9E3779B97F4A7C15) + np.uint64(seed)
-    kbuffer = phase != 0
+    kbuffer = phase == 1 or phase == 2  # (the thin ribbons' tent)
     x_major = abs(dx) >= abs(dy)
     if x_major:
         lo_u, hi_u, lo_v, hi_v = 0, sw, 0, sh
@@ -815,7 +844,9 @@ def resolve_kernel(
 ):
     """Shade, composite front to back and box-filter the n x n samples of one pixel per thread, as
     the resolve of ``raster_tiles_kernel``: mode 0 alpha to coverage (the kept key of each sample),
-    mode 1 k-buffer (the k nearest, then the tail, then the mesh). k0: the light of shadow slot 0 (the
+    mode 1 k-buffer (the k nearest, then the tail, then the mesh), mode 2 analytic coverage (the kept
+    fragment's colour, else the nearest's, over the coverage 1 - exp(-tail[.., 0]), then the mesh).
+    k0: the light of shadow slot 0 (the
     shadow AOV's), -1 for none."""
     px, py = cuda.grid(2)
     height, width = out_depth.shape
@@ -879,6 +910,54 @@ def resolve_kernel(
                         vis_front = vis[k0]
                     zmin = min(zmin, z)
                 mkey = key if (ident >= 0 and ident < id_base) else EMPTY_KEY
+            elif mode == 2:
+                near = kbuf[siy, six, 1]
+                key = kbuf[siy, six, 0]
+                if key == EMPTY_KEY:
+                    key = near
+                if key != EMPTY_KEY:
+                    seg = key_ident(key) - id_base
+                    a = seg_start[seg]
+                    u = _kept_parameter(seg, a, six, siy, screen, points, widths, clip, depth_row, view)
+                    cr, cg, cb = shade_hair_fragment(
+                        seg,
+                        u,
+                        six,
+                        siy,
+                        seg_start,
+                        seg_curve,
+                        points,
+                        tangents,
+                        colors,
+                        color_per_vertex,
+                        vertex_vis,
+                        per_pixel_shadow,
+                        bias,
+                        noise_amount,
+                        strand_ids,
+                        seed,
+                        eye,
+                        persp,
+                        lights,
+                        material,
+                        smaps,
+                        light_clip,
+                        light_depth_row,
+                        light_params,
+                        taps,
+                        vis,
+                    )
+                    depth = tail[siy, six, 0]
+                    trans = math.exp(-from_fixed(depth)) if depth < SATURATED_DEPTH else 0.0
+                    cover = 1.0 - trans
+                    cr *= cover
+                    cg *= cover
+                    cb *= cover
+                    z = key_z(near)
+                    if k0 >= 0 and z < zmin:
+                        vis_front = vis[k0]
+                    zmin = min(zmin, z)
+                mkey = mesh_buf[siy, six]
             else:
                 for q in range(kcap):
                     key = kbuf[siy, six, q]

@@ -65,6 +65,19 @@ COL_CHUNK = 64
 
 MODE_ALPHA_TO_COVERAGE = 0
 MODE_KBUFFER = 1
+MODE_ANALYTIC = 2
+
+#: Analytic coverage: a sample whose hair transmittance falls below this is fully covered (alpha 1)
+#: and takes no more fragments (the same rule on both devices keeps the GPU's image independent of the
+#: order its threads add fragments in: past this, whichever fragments were added, the alpha is 1).
+SATURATED = 1.0 / 1024.0
+#: The transmittance is exp(-sum of -log(1 - alpha)), the sum in int32 fixed point with this many
+#: fractional bits (exact in any order, so the image does not depend on the tile size; each term is
+#: capped at COVER_MAX_DEPTH, and no term is added past saturation: the sum stays below 2^31).
+COVER_BITS = 24
+COVER_SCALE = float(1 << COVER_BITS)
+COVER_MAX_DEPTH = 64.0
+SATURATED_FIXED = int(-math.log(SATURATED) * COVER_SCALE)
 
 #: A helper typed once and inlined by LLVM into each caller (numba's own inlining, ``INLINE``, types
 #: and lowers every inlined copy again: for a helper this size at three call sites, seconds).
@@ -766,7 +779,7 @@ def _fragment(
     limits,
     hash_strand,
     persp,
-    kbuffer,
+    mode,
     opacity_per_vertex,
     front,
     frag_z,
@@ -783,10 +796,13 @@ def _fragment(
     lut_mod,
 ):
     """Depth-test one hair fragment (segment k at screen parameter tt, geometric alpha) at sample
-    (ix, iy) of the tile and keep it: alpha to coverage (nearest passing fragment) or k-buffer.
+    (ix, iy) of the tile and keep it: alpha to coverage (nearest passing fragment), analytic coverage
+    (nearest fragment, and the sample's transmittance times 1 - alpha) or k-buffer.
 
     ``front`` holds per sample the :func:`depth_key` a fragment must beat: the nearest mesh's, and
-    with alpha to coverage the kept fragment's once nearer. The depth test comes first, on the key
+    with alpha to coverage the kept fragment's once nearer; with analytic coverage the mesh's until
+    the sample is saturated (:data:`SATURATED`), then the kept fragment's (``frag_a`` holds the keys
+    of the kept fragment and of the nearest, slots 2s and 2s + 1). The depth test comes first, on the key
     (no division): in a dense groom most fragments lie behind one already kept and stop there,
     before their opacity, coverage hash and depth are computed.
 
@@ -803,6 +819,42 @@ def _fragment(
     s = (iy - sy0) * stride + (ix - sx0)
     key = depth_key(tt, z0, z1, iz0, iz1, persp)
     if key <= front[s] or key > key_near or key < key_far:
+        return
+    kbuffer = mode == MODE_KBUFFER
+    if mode == MODE_ANALYTIC:
+        if opacity_per_vertex:
+            z = key_depth(key, persp)
+            u = param_at(tt, z, iz1, ta, tb, persp)
+            alpha *= op_a + u * (op_b - op_a)
+        else:
+            alpha *= op_a
+        if alpha < MIN_ALPHA:
+            return
+        # every fragment in front of the mesh covers 1 - alpha of what is left: the sum of -log(1 - alpha)
+        # in fixed point (exact in any order), until saturated
+        if frag_n[s] < SATURATED_FIXED:
+            depth = min(-math.log(max(1.0 - alpha, 1e-30)), COVER_MAX_DEPTH)
+            frag_n[s] += np.int32(math.floor(depth * COVER_SCALE + 0.5))
+        # the colour: slot 2s the nearest fragment passing its alpha-to-coverage threshold (fragment
+        # i with probability alpha_i prod_{j nearer} (1 - alpha_j), the weight it has in the
+        # converged sample), slot 2s + 1 the nearest of all (where none passed)
+        for q in range(2 * s, 2 * s + 2):
+            if key > frag_a[q] and (
+                q & 1
+                or _coverage_passes(
+                    ix, iy, alpha, sx0, sy0, pix_x0, pix_y0, width, n, n2, rot_scale, hash_strand, lut_div,
+                    lut_mod,
+                )
+            ):  # fmt: skip
+                z = key_depth(key, persp)
+                frag_a[q] = key
+                frag_z[q] = z
+                frag_seg[q] = k
+                frag_u[q] = param_at(tt, z, iz1, ta, tb, persp)
+        # saturated: only a fragment nearer than the kept one can still change the sample (as on the
+        # GPU, which keeps taking keys past saturation: its image does not depend on thread order)
+        if frag_n[s] >= SATURATED_FIXED and frag_a[2 * s] > front[s]:
+            front[s] = frag_a[2 * s]
         return
     # alpha to coverage with one opacity per strand: the final alpha is known before the depth, so
     # the threshold (which rejects 1 - alpha of thin hair's fragments) goes before the depth's division
@@ -981,7 +1033,8 @@ def _raster_tiles_kernel_part(
     near = view[V_NEAR]
     far = view[V_FAR]
     kbuffer = mode == MODE_KBUFFER
-    kcap = kmax if kbuffer else 1
+    analytic = mode == MODE_ANALYTIC
+    kcap = kmax if kbuffer else 2 if analytic else 1
     thin_reach = THIN_REACH_TENT if kbuffer else THIN_REACH_BOX
     rot_scale = n2 / 9007199254740992.0  # 53-bit hash -> [0, n2)
     lut_div = s_lut[0]  # sample offset in a tile -> pixel offset, and sample index in its pixel
@@ -1044,6 +1097,11 @@ def _raster_tiles_kernel_part(
                 tail_rgb[s, 2] = 0.0
                 tail_sum[s] = 0.0
                 tail_trans[s] = 1.0
+        if analytic:
+            for s in range(ns):
+                frag_n[s] = 0
+            for s in range(2 * ns):
+                frag_a[s] = -np.inf
         # ---- opaque triangles: nearest per sample
         if mesh_offsets[t + 1] > mesh_offsets[t]:
             raster_triangles_in_tile(
@@ -1167,7 +1225,7 @@ def _raster_tiles_kernel_part(
                                     limits,
                                     hash_strand,
                                     persp,
-                                    kbuffer,  # (False here: the same signature as the other calls)
+                                    mode,
                                     opacity_per_vertex,
                                     front,
                                     frag_z,
@@ -1216,7 +1274,7 @@ def _raster_tiles_kernel_part(
                                 limits,
                                 hash_strand,
                                 persp,
-                                kbuffer,
+                                mode,
                                 opacity_per_vertex,
                                 front,
                                 frag_z,
@@ -1255,7 +1313,7 @@ def _raster_tiles_kernel_part(
                             limits,
                             hash_strand,
                             persp,
-                            kbuffer,
+                            mode,
                             opacity_per_vertex,
                             front,
                             frag_z,
@@ -1294,10 +1352,13 @@ def _raster_tiles_kernel_part(
                         cb = 0.0
                         trans = 1.0
                         if not kbuffer:
-                            if frag_seg[s] >= 0:
+                            q = s
+                            if analytic:  # the kept fragment, else the nearest
+                                q = 2 * s if frag_seg[2 * s] >= 0 else 2 * s + 1
+                            if frag_seg[q] >= 0:
                                 cr, cg, cb = shade_hair_fragment(
-                                    frag_seg[s],
-                                    frag_u[s],
+                                    frag_seg[q],
+                                    frag_u[q],
                                     six,
                                     siy,
                                     seg_start,
@@ -1324,9 +1385,17 @@ def _raster_tiles_kernel_part(
                                     vis,
                                 )
                                 trans = 0.0
-                                if k0 >= 0 and frag_z[s] < zmin:
+                                if analytic:  # that colour over the sample's coverage
+                                    depth = frag_n[s]
+                                    trans = math.exp(-depth / COVER_SCALE) if depth < SATURATED_FIXED else 0.0
+                                    cover = 1.0 - trans
+                                    cr *= cover
+                                    cg *= cover
+                                    cb *= cover
+                                    q = 2 * s + 1  # the depth AOV: the nearest
+                                if k0 >= 0 and frag_z[q] < zmin:
                                     vis_front = vis[k0]
-                                zmin = min(zmin, frag_z[s])
+                                zmin = min(zmin, frag_z[q])
                         else:
                             base = s * kcap
                             cnt = frag_n[s]
@@ -1504,7 +1573,11 @@ def raster_tiles_kernel(
     most fragments fail the depth test first; empty: list order). MODE_KBUFFER: the kmax nearest fragments
     per sample in depth order, blended front to back, and every other fragment accumulated into an
     order-independent tail (alpha-weighted mean of per-vertex colours; its total transmittance is
-    exact) composited behind them.
+    exact) composited behind them. MODE_ANALYTIC (opaque hair): every fragment in front of the mesh
+    multiplies the sample's transmittance by 1 - alpha (the product does not depend on the order, so
+    the coverage of the union of strands is exact, 1 - prod(1 - alpha_i), for strands that cross at
+    random), and the nearest fragment gives the sample its colour over that coverage; a sample whose
+    transmittance falls below :data:`SATURATED` is fully covered and takes nothing more.
     """
     parallel_range(
         _raster_tiles_kernel_part,

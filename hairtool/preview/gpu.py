@@ -650,6 +650,7 @@ class GpuRenderer:
         n = plan.samples
         ws, hs = width * n, height * n
         kbuffer = plan.blending == "kbuffer"
+        analytic = plan.blending == "analytic"
         kcap = settings.kbuffer_size if kbuffer else 1
         ntri, tri_screen, tri_corners, tri_normals, tri_colors = tris
         id_base = ntri  # triangles are ids 0..ntri-1, hair segment k is ntri + k
@@ -672,6 +673,12 @@ class GpuRenderer:
             tail = self.buffer("raster.tail", (hs, ws, 5), np.int64)
             self._fill(kbuf, EMPTY)
             self._fill(tail, 0)
+        elif analytic:  # the kept and the nearest key per sample, and -log(transmittance)
+            kbuf = self.buffer("raster.kbuf2", (hs, ws, 2), np.uint64)
+            frag_a = frag_u = self.buffer("raster.frag0", (1, 1, 1), np.float32)
+            tail = self.buffer("raster.tail1", (hs, ws, 1), np.int64)
+            self._fill(kbuf, EMPTY)
+            self._fill(tail, 0)
         else:
             kbuf = self.buffer("raster.kbuf0", (1, 1, 1), np.uint64)
             frag_a = frag_u = self.buffer("raster.frag0", (1, 1, 1), np.float32)
@@ -684,7 +691,7 @@ class GpuRenderer:
         detail.append(("raster.meshes", b, c))
         # hair: alpha to coverage, or the k-buffer's keys then its attributes and tail
         prev = c
-        for phase in (1, 2) if kbuffer else (0,):
+        for phase in (1, 2) if kbuffer else (3,) if analytic else (0,):
             if hair.num_segments and hd["num_runs"]:
                 self._launch(
                     k.hair_kernel,
@@ -719,14 +726,15 @@ class GpuRenderer:
                     bufs["vertex_rgb"],
                 )
             ev = self._event()
-            detail.append((("raster.hair", "raster.hair_keys", "raster.hair_tail")[phase], prev, ev))
+            names = ("raster.hair", "raster.hair_keys", "raster.hair_tail", "raster.hair")
+            detail.append((names[phase], prev, ev))
             prev = ev
         # resolve: one thread per pixel
         bx, by = RESOLVE_BLOCK if not self.simulated else (8, 4)
         grid = (-(-width // bx), -(-height // by))
         noise = math.radians(settings.jitter_pixel) if plan.pixel_noise else 0.0
         k.resolve_kernel[grid, (bx, by)](
-            1 if kbuffer else 0,
+            1 if kbuffer else 2 if analytic else 0,
             n,
             id_base,
             vbuf,

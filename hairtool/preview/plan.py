@@ -49,7 +49,7 @@ class Plan:
     """The passes of one render, in order, and the decisions behind them."""
 
     passes: tuple[Pass, ...]
-    blending: str  # "kbuffer" or "alpha_to_coverage"
+    blending: str  # "kbuffer", "analytic" or "alpha_to_coverage"
     samples: int
     shadow_lights: tuple[int, ...]  # indices into scene.lights that get a shadow map
     translucent: bool
@@ -96,7 +96,7 @@ def plan_render(scene: PreviewScene, settings: PreviewSettings) -> Plan:
         absorption = settings.absorption or _auto_absorption(scene)
     blending = settings.blending
     if blending == "auto":
-        blending = "kbuffer" if translucent else "alpha_to_coverage"
+        blending = "kbuffer" if translucent else "analytic"
     samples = int(settings.samples)
     strand_jitter = has_hair and settings.jitter_strand > 0
     pixel_noise = has_hair and settings.jitter_pixel > 0
@@ -137,7 +137,9 @@ def plan_render(scene: PreviewScene, settings: PreviewSettings) -> Plan:
     if samples > 1:
         raster_effects.append("supersample")
     if has_hair:
-        raster_effects.append("sorting" if blending == "kbuffer" else "alpha_to_coverage")
+        raster_effects.append(
+            {"kbuffer": "sorting", "analytic": "analytic_coverage"}.get(blending, "alpha_to_coverage")
+        )
     if pixel_noise:
         raster_effects.append("pixel_noise")
     if "per_pixel_shadows" in effects:

@@ -541,13 +541,15 @@ def nearest_depth(runs: np.ndarray, screen: np.ndarray) -> np.ndarray:
 
 
 def tile_scratch(
-    tile: int, n: int, k: int, kbuffer: bool, num_lights: int, most: int = 0
+    tile: int, n: int, k: int, kbuffer: bool, num_lights: int, most: int = 0, analytic: bool = False
 ) -> tuple[np.ndarray, ...]:
-    """Per-thread scratch of :func:`hairtool.kernels.raster_hair.raster_tiles_kernel`, in its order."""
+    """Per-thread scratch of :func:`hairtool.kernels.raster_hair.raster_tiles_kernel`, in its order
+    (analytic coverage: the kept and nearest keys in "fragment alpha", the fixed-point sum of
+    -log(1 - alpha) in "fragments kept")."""
     t = thread_rows()
     ns = (tile * n) ** 2
-    nk = ns if kbuffer else 0
-    kcap = k if kbuffer else 1
+    nk = ns if kbuffer or analytic else 0
+    kcap = k if kbuffer else 2 if analytic else 1  # analytic: the kept fragment and the nearest
     f32, i32 = np.float32, np.int32
     return (
         np.empty((t, ns), f32),  # mesh depth
@@ -849,13 +851,20 @@ def render(
                 counts["tile_run_entries"] = len(hair_items)
             elif name == "raster":
                 kbuffer = plan.blending == "kbuffer"
-                mode = _raster.MODE_KBUFFER if kbuffer else _raster.MODE_ALPHA_TO_COVERAGE
+                analytic = plan.blending == "analytic"
+                mode = (
+                    _raster.MODE_KBUFFER
+                    if kbuffer
+                    else _raster.MODE_ANALYTIC
+                    if analytic
+                    else _raster.MODE_ALPHA_TO_COVERAGE
+                )
                 run_near = np.zeros(0, dtype=np.float32)
                 if not kbuffer and FRONT_TO_BACK:
                     run_near = nearest_depth(runs, screen)
                 most = int(np.diff(hair_offsets).max()) if len(run_near) and len(hair_items) else 0
                 scratch = tile_scratch(
-                    settings.tile_size, n, settings.kbuffer_size, kbuffer, len(lights), most
+                    settings.tile_size, n, settings.kbuffer_size, kbuffer, len(lights), most, analytic
                 )
                 with parallel_chunksize(TILE_CHUNK):
                     _raster.raster_tiles_kernel(

@@ -31,7 +31,7 @@ import numpy as np
 APERTURE_UNIT = 0.1
 
 Projection = Literal["perspective", "orthographic"]
-Blending = Literal["auto", "kbuffer", "alpha_to_coverage"]
+Blending = Literal["auto", "kbuffer", "alpha_to_coverage", "analytic"]
 ShadowEval = Literal["vertex", "pixel"]
 
 #: Extra EXR channels (``PreviewSettings.aovs``): name -> EXR channel name.
@@ -848,7 +848,7 @@ _RULES: dict[str, tuple] = {
     "shadow_bias": ("float", 0.0, None),
     "shadow_eval": ("choice", ("vertex", "pixel")),
     "absorption": ("float", 0.0, None),
-    "blending": ("choice", ("auto", "kbuffer", "alpha_to_coverage")),
+    "blending": ("choice", ("auto", "kbuffer", "alpha_to_coverage", "analytic")),
     "kbuffer_size": ("int", 1, 16),
     "tile_size": ("int", 4, 256),
 }
