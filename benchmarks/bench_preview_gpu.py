@@ -3,8 +3,9 @@
 Scenes (``benchmarks/bench_preview.py``'s head and falling strands, one shadowed distant light, the
 default settings: 16-tap PCF per vertex, 2 x 2 samples):
 
-- **reference**: 100k strands x 50 segments (5M segments) at 1024 x 1024, opaque (alpha to
-  coverage) and translucent (opacity 0.6: k-buffer k = 4 + absorption-weighted PCF);
+- **reference**: 100k strands x 50 segments (5M segments) at 1024 x 1024, opaque (the default,
+  analytic coverage; and alpha to coverage, ``reference a2c``) and translucent (opacity 0.6: k-buffer
+  k = 4 + absorption-weighted PCF);
 - **seed** (Tariq 2008's scene): 10k strands x 50 segments = 500k segments, 1M ribbon triangles, at
   1920 x 1200 with 3 x 3 = 9 samples per pixel (the seed's 8x MSAA; this renderer's samples are n x n);
 - **scaling**: 10k, 100k and 1M strands (x 50 segments) at 1024 x 1024, opaque.
@@ -82,10 +83,13 @@ def scenes(args):
         return not args.only or any(o.strip() and o.strip() in name for o in args.only.split(","))
 
     reference = None
-    if want("reference opaque") or want("reference translucent") or want("scaling 100k"):
+    if any(want(w) for w in ("reference opaque", "reference a2c", "reference translucent", "scaling 100k")):
         reference = build_scene(args.hairs, args.segments, size, size)
     if want("reference opaque"):
-        out.append(("reference opaque (alpha to coverage, 2x2, 16-tap PCF)", reference, ref))
+        out.append(("reference opaque (analytic coverage, 2x2, 16-tap PCF)", reference, ref))
+    if want("reference a2c"):
+        a2c = replace(ref, blending="alpha_to_coverage")
+        out.append(("reference a2c (alpha to coverage, 2x2, 16-tap PCF)", reference, a2c))
     if want("reference translucent"):
         hair = replace(reference.hair, opacity=np.full_like(reference.hair.opacity, 0.6))
         out.append(

@@ -394,7 +394,7 @@ def preview_knobs(sub: PreviewSubject, repeat: int, quick: bool = False) -> list
                     str(n),
                     replace(base, samples=n, blending=blending),
                     scene=bare,
-                    default=n == base.samples and blending == "analytic",
+                    default=n == base.samples,
                 )
                 for n in ns
             ],

@@ -568,7 +568,14 @@ def np_render(scene, settings):
                 thr = thr - n * n if thr >= n * n else thr
                 if alpha * n * n > thr and (best is None or z < best[0]):
                     best = (z, k, u)
-            if best is not None:
+            if plan.blending == "analytic" and frags:
+                # every fragment covers 1 - alpha of what is left; the colour the passing one's, else
+                # the nearest's (saturated below 1/256: covered)
+                trans = float(np.prod([1.0 - min(f[1], 1.0) for f in frags]))
+                trans = 0.0 if trans < 1 / 256 else trans
+                z, k, u = best if best is not None else min((f[0], f[2], f[3]) for f in frags)
+                rgb = (1 - trans) * np_shade_hair(hair, k, u, eye, persp, scene.lights, settings)
+            elif best is not None:
                 rgb, trans = np_shade_hair(hair, best[1], best[2], eye, persp, scene.lights, settings), 0.0
         else:
             order = sorted(range(len(frags)), key=lambda i: (frags[i][0], i))
@@ -620,7 +627,14 @@ def _twin_scene(perspective: bool, opacity: float):
 @pytest.mark.parametrize("perspective", [False, True])
 @pytest.mark.parametrize(
     ("blending", "opacity", "samples"),
-    [("alpha_to_coverage", 1.0, 1), ("alpha_to_coverage", 0.8, 2), ("kbuffer", 0.7, 1), ("kbuffer", 1.0, 2)],
+    [
+        ("alpha_to_coverage", 1.0, 1),
+        ("alpha_to_coverage", 0.8, 2),
+        ("analytic", 1.0, 1),
+        ("analytic", 0.8, 2),
+        ("kbuffer", 0.7, 1),
+        ("kbuffer", 1.0, 2),
+    ],
 )
 def test_rasterizer_matches_naive_twin(perspective, blending, opacity, samples):
     scene = _twin_scene(perspective, opacity)
@@ -775,7 +789,7 @@ def test_plan_shadow_maps_only_for_shadow_casting_lights():
 
 def test_plan_sorts_and_absorbs_only_translucent_hair():
     opaque = plan_render(_plan_scene(1.0), QUIET)
-    assert opaque.blending == "alpha_to_coverage" and opaque.absorption == 0.0 and not opaque.translucent
+    assert opaque.blending == "analytic" and opaque.absorption == 0.0 and not opaque.translucent
     assert "sorting" not in opaque.effects and "absorption" not in opaque.effects
     assert not opaque.has("vertex_shading")
     translucent = plan_render(_plan_scene(0.5), QUIET)
@@ -1019,7 +1033,7 @@ def test_golden_image_of_a_real_asset(tmp_path, regen_golden):
     report = R.preview(path, tmp_path / "sintel.exr", hair="/Groom/reference_hair", settings=settings)
     assert report["counts"]["strands"] == 11400 and report["counts"]["triangles"] == 5952
     # no displayOpacity on the asset: opaque hair (USD's 1), alpha to coverage, no translucent pass
-    assert not report["plan"]["translucent"] and report["plan"]["blending"] == "alpha_to_coverage"
+    assert not report["plan"]["translucent"] and report["plan"]["blending"] == "analytic"
     assert "vertex_shading" not in [p["name"] for p in report["passes"]]
     assert_golden(
         "preview_real_asset_bust",

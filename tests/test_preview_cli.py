@@ -35,7 +35,7 @@ def test_plan_runs_only_what_the_scene_needs(cli, baked, tmp_path):
     full = _run(cli, baked, tmp_path / "a.png")
     assert "shadow_map" in _names(full) and "supersample" in full["plan"]["effects"]
     assert not full["plan"]["translucent"] and "sorting" not in full["plan"]["effects"]
-    assert full["plan"]["blending"] == "alpha_to_coverage" and "vertex_shading" not in _names(full)
+    assert full["plan"]["blending"] == "analytic" and "vertex_shading" not in _names(full)
     assert [p["name"] for p in full["passes"]] == [p["name"] for p in full["plan"]["passes"]]
     lean = _run(
         cli,

@@ -571,11 +571,11 @@ def test_hair_without_display_opacity_renders_opaque_and_authored_opacity_transl
     plain = _strands_stage(tmp_path / "plain.usda")
     opaque = R.preview(plain, tmp_path / "a.png", settings=settings)
     plan = opaque["plan"]
-    assert not plan["translucent"] and plan["blending"] == "alpha_to_coverage" and plan["absorption"] == 0.0
+    assert not plan["translucent"] and plan["blending"] == "analytic" and plan["absorption"] == 0.0
     assert "vertex_shading" not in _passes(opaque) and "sorting" not in plan["effects"]
-    assert "absorption" not in plan["effects"] and "alpha_to_coverage" in plan["effects"]
+    assert "absorption" not in plan["effects"] and "analytic_coverage" in plan["effects"]
     assert _passes(opaque) == [p["name"].split(":")[0] for p in plan["passes"]]  # what ran is the plan
-    assert next(p for p in opaque["passes"] if p["name"] == "raster")["blending"] == "alpha_to_coverage"
+    assert next(p for p in opaque["passes"] if p["name"] == "raster")["blending"] == "analytic"
 
     half = R.preview(
         _strands_stage(tmp_path / "half.usda", opacity=0.5), tmp_path / "b.png", settings=settings

@@ -953,7 +953,7 @@ def resolve_kernel(
                     cr *= cover
                     cg *= cover
                     cb *= cover
-                    z = key_z(near)
+                    z = key_z(key)  # (the depth of the fragment shown, as the CPU's)
                     if k0 >= 0 and z < zmin:
                         vis_front = vis[k0]
                     zmin = min(zmin, z)

@@ -70,7 +70,7 @@ MODE_ANALYTIC = 2
 #: Analytic coverage: a sample whose hair transmittance falls below this is fully covered (alpha 1)
 #: and takes no more fragments (the same rule on both devices keeps the GPU's image independent of the
 #: order its threads add fragments in: past this, whichever fragments were added, the alpha is 1).
-SATURATED = 1.0 / 1024.0
+SATURATED = 1.0 / 256.0
 #: The transmittance is exp(-sum of -log(1 - alpha)), the sum in int32 fixed point with this many
 #: fractional bits (exact in any order, so the image does not depend on the tile size; each term is
 #: capped at COVER_MAX_DEPTH, and no term is added past saturation: the sum stays below 2^31).
@@ -1392,7 +1392,6 @@ def _raster_tiles_kernel_part(
                                     cr *= cover
                                     cg *= cover
                                     cb *= cover
-                                    q = 2 * s + 1  # the depth AOV: the nearest
                                 if k0 >= 0 and frag_z[q] < zmin:
                                     vis_front = vis[k0]
                                 zmin = min(zmin, frag_z[q])

@@ -136,6 +136,7 @@ class GpuTimings:
             "wall_s": round(self.wall, 6),
             "passes_ms": {n: round(ms, 4) for n, ms in self.passes},
             "detail_ms": {n: round(ms, 4) for n, ms in self.detail},
+            "host_ms": {n: round(1000.0 * v, 4) for n, v in self.host.items()},
         }
 
 
