@@ -861,6 +861,8 @@ def resolve_kernel(
     acc_a = 0.0
     zmin = np.inf
     vis_front = 1.0
+    znear = np.inf
+    vis_near = 1.0
     for sj in range(n):
         for si in range(n):
             six = px * n + si
@@ -911,10 +913,8 @@ def resolve_kernel(
                     zmin = min(zmin, z)
                 mkey = key if (ident >= 0 and ident < id_base) else EMPTY_KEY
             elif mode == 2:
-                near = kbuf[siy, six, 1]
-                key = kbuf[siy, six, 0]
-                if key == EMPTY_KEY:
-                    key = near
+                kept = kbuf[siy, six, 0]
+                key = kept if kept != EMPTY_KEY else kbuf[siy, six, 1]
                 if key != EMPTY_KEY:
                     seg = key_ident(key) - id_base
                     a = seg_start[seg]
@@ -953,10 +953,15 @@ def resolve_kernel(
                     cr *= cover
                     cg *= cover
                     cb *= cover
-                    z = key_z(key)  # (the depth of the fragment shown, as the CPU's)
-                    if k0 >= 0 and z < zmin:
-                        vis_front = vis[k0]
-                    zmin = min(zmin, z)
+                    z = key_z(key)
+                    if kept != EMPTY_KEY:  # the depth AOV: the kept fragment's, as the CPU's
+                        if k0 >= 0 and z < zmin:
+                            vis_front = vis[k0]
+                        zmin = min(zmin, z)
+                    elif z < znear:  # (used where the pixel has no kept fragment nor mesh)
+                        znear = z
+                        if k0 >= 0:
+                            vis_near = vis[k0]
                 mkey = mesh_buf[siy, six]
             else:
                 for q in range(kcap):
@@ -1044,6 +1049,9 @@ def resolve_kernel(
             acc_g += cg
             acc_b += cb
             acc_a += 1.0 - trans
+    if zmin == np.inf and znear < np.inf:
+        zmin = znear
+        vis_front = vis_near
     inv = 1.0 / (n * n)
     out_rgba[py, px, 0] = acc_r * inv
     out_rgba[py, px, 1] = acc_g * inv

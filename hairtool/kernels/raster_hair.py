@@ -1342,6 +1342,8 @@ def _raster_tiles_kernel_part(
                 acc_a = 0.0
                 zmin = np.inf
                 vis_front = 1.0  # shadow AOV: visibility at the front-most sample so far
+                znear = np.inf  # analytic: the nearest hair of samples without a kept fragment
+                vis_near = 1.0
                 for sj in range(n):
                     for si in range(n):
                         six = px * n + si
@@ -1392,9 +1394,16 @@ def _raster_tiles_kernel_part(
                                     cr *= cover
                                     cg *= cover
                                     cb *= cover
-                                if k0 >= 0 and frag_z[q] < zmin:
-                                    vis_front = vis[k0]
-                                zmin = min(zmin, frag_z[q])
+                                # the depth AOV: the kept fragment's, as alpha to coverage's (analytic:
+                                # the nearest's only for a pixel that has no kept fragment nor mesh)
+                                if q == s or q == 2 * s:
+                                    if k0 >= 0 and frag_z[q] < zmin:
+                                        vis_front = vis[k0]
+                                    zmin = min(zmin, frag_z[q])
+                                elif frag_z[q] < znear:
+                                    znear = frag_z[q]
+                                    if k0 >= 0:
+                                        vis_near = vis[k0]
                         else:
                             base = s * kcap
                             cnt = frag_n[s]
@@ -1473,6 +1482,9 @@ def _raster_tiles_kernel_part(
                         acc_g += cg
                         acc_b += cb
                         acc_a += 1.0 - trans
+                if zmin == np.inf and znear < np.inf:
+                    zmin = znear
+                    vis_front = vis_near
                 inv = 1.0 / n2
                 out_rgba[py, px, 0] = acc_r * inv
                 out_rgba[py, px, 1] = acc_g * inv
