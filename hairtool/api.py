@@ -631,12 +631,14 @@ def preview_frames(
     labels: dict[str, str] | None = None,
     device: str = "auto",
     progress=None,
+    framing_frame: float | None = None,
 ) -> dict:
     """Render ``frames`` (USD time codes) of SCENE as ``hairtool preview --frames`` does, one image per
     frame (``out.####.png``: :func:`hairtool.preview.frames.frame_paths`), from the posed guides of
     ``guides`` (POSED.usd; else the stage's own) and the stored bake, no USD hair written; returns
     the ``--json`` report (per-frame stage times, frames per second). Options as :func:`preview`;
-    ``progress(done, total)`` is called after each frame."""
+    ``progress(done, total)`` is called after each frame; ``framing_frame``: the frame the automatic
+    camera frames (default the first; :func:`hairtool.farm.preview_frames` passes the range's)."""
     from hairtool.preview.frames import preview_frames as run
     from hairtool.preview.scene import SettingsLayer
 
@@ -661,6 +663,7 @@ def preview_frames(
         layers=[layer for layer in layers if layer.values],
         device=device,
         progress=progress,
+        framing_frame=framing_frame,
     )
 
 

@@ -595,6 +595,8 @@ def simulate(groom, output, frames, recipe_path, settings, guides, scalp, stages
     help="With --frames: POSED.usd holding the bake's guide prims in new poses (time samples), "
     "interpolated with the stored bake at every frame (no USD hair written).",
 )
+@click.option("--chunk", type=int, help="With --frames and --scheduler: frames per task (default 24).")
+@_farm_options
 @_common
 def preview(
     scene,
@@ -611,6 +613,9 @@ def preview(
     device,
     frames,
     posed,
+    chunk,
+    scheduler,
+    workers,
     stages,
     as_json,
     quiet,
@@ -652,10 +657,21 @@ def preview(
             labels[flag] = f"--{flag} {value}"
     if (device or "auto").lower() != "cuda":
         prefetch.start("preview")  # an empty cache: a second core compiles kernels ahead
+    if frames is None:
+        given = [
+            flag for flag, v in (("--chunk", chunk), ("--scheduler", scheduler), ("--workers", workers)) if v
+        ]
+        if given:
+            raise UsageError(f"{', '.join(given)}: only with --frames (the farm form of an animation)")
     if frames is not None or posed is not None:
+        farm_form = None
+        if scheduler is not None or chunk is not None:
+            farm_form = (24 if chunk is None else chunk, scheduler, _check_farm_flags(scheduler, workers))
+        elif workers is not None:
+            _check_farm_flags(scheduler, workers)
         return _preview_frames(
             scene, output, frames, posed, frame, camera, hair, size, samples, view, turntable, names,
-            values, labels, device, as_json, quiet,
+            values, labels, device, as_json, quiet, farm_form,
         )  # fmt: skip
     _, report = api.preview(
         scene,
@@ -701,9 +717,10 @@ def preview(
 
 def _preview_frames(
     scene, output, frames, posed, frame, camera, hair, size, samples, view, turntable, aovs, values,
-    labels, device, as_json, quiet,
+    labels, device, as_json, quiet, farm_form=None,
 ):  # fmt: skip
-    """``preview --frames``: one image per frame (hairtool/preview/frames.py), with a progress bar."""
+    """``preview --frames``: one image per frame (hairtool/preview/frames.py), with a progress bar;
+    ``farm_form`` (chunk, scheduler, workers): the chunks as tasks (:func:`hairtool.farm.preview_frames`)."""
     from hairtool import api
     from hairtool.errors import UsageError
     from hairtool.farm import parse_frames
@@ -729,26 +746,44 @@ def _preview_frames(
         )  # fmt: skip
         task = bar.add_task("frames", total=len(wanted))
         bar.start()
+    options = {
+        "guides": posed,
+        "camera": camera,
+        "hair": hair,
+        "resolution": size,
+        "samples": samples,
+        "aovs": aovs,
+        "settings": values,
+        "labels": labels,
+        "device": device,
+    }
     try:
-        report = api.preview_frames(
-            scene,
-            output,
-            wanted,
-            guides=posed,
-            camera=camera,
-            hair=hair,
-            resolution=size,
-            samples=samples,
-            aovs=aovs,
-            settings=values,
-            labels=labels,
-            device=device,
-            progress=(lambda done, total: bar.update(task, completed=done)) if bar is not None else None,
-        )
+        if farm_form is not None:
+            from hairtool import farm
+
+            chunk, scheduler, workers = farm_form
+            report = farm.preview_frames(
+                scene, output, wanted, chunk=chunk, scheduler=scheduler, workers=workers,
+                progress=(lambda done, total: bar.update(task, completed=done * len(wanted) // total))
+                if bar is not None else None,
+                **options,
+            )  # fmt: skip
+        else:
+            report = api.preview_frames(
+                scene,
+                output,
+                wanted,
+                progress=(lambda done, total: bar.update(task, completed=done)) if bar is not None else None,
+                **options,
+            )
     finally:
         if bar is not None:
             bar.stop()
-    if show:
+    if not report["ok"]:
+        for f in report["failed"]:
+            _err.print(f"hairtool: chunk {f['chunk']} (frames {f['frames'][0]:g}-{f['frames'][1]:g}) failed: "
+                       f"{f['error']}", markup=False)  # fmt: skip
+    if show and report["ok"]:
         for note in report.get("notes", []):
             if note.startswith(("warning:", "note:")):
                 _err.print(f"hairtool: {note}", markup=False)
@@ -765,7 +800,7 @@ def _preview_frames(
         def to_json(self):
             return report
 
-    return _Report(), EXIT_OK
+    return _Report(), EXIT_OK if report["ok"] else EXIT_INTERNAL
 
 
 @main.command()

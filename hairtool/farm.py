@@ -397,3 +397,111 @@ def bake_many(
     report.ok = not report.failed
     report.seconds = time.perf_counter() - start
     return report
+
+
+# ------------------------------------------------------------------------------ preview frames
+
+
+def _preview_task(scene: str, output: str, frames: tuple, first: float, options: dict) -> dict:
+    """Render one chunk of ``preview --frames`` (on the worker: its own GPU where it has one, with
+    ``device`` auto), the automatic camera framed on the range's first frame."""
+    from hairtool import api
+
+    report = api.preview_frames(scene, output, list(frames), framing_frame=first, **options)
+    return {"pid": os.getpid(), **report}
+
+
+def preview_frames(
+    scene: str,
+    output: str,
+    frames: Sequence[float],
+    *,
+    chunk: int = 24,
+    scheduler: str | None = None,
+    workers: int = 2,
+    progress: Callable[[int, int], None] | None = None,
+    **options,
+) -> dict:
+    """``hairtool preview --frames ... --scheduler``: the frames in chunks of ``chunk``, one task each
+    (on Dask, or in this process without ``scheduler``), every chunk writing its own images
+    (:func:`hairtool.preview.frames.frame_paths` of the whole range) with one automatic camera;
+    ``options`` as :func:`hairtool.api.preview_frames`. Returns the merged report: the frames in
+    order, each chunk's worker (pid), device and timings; a failed chunk (after one retry) is listed
+    and makes ``ok`` false. Usage errors (a bad name, frames outside the animation) are raised before
+    any task runs."""
+    from hairtool.paths import check_writable
+    from hairtool.preview.frames import _check_in_span, frame_paths
+    from hairtool.usd.read import open_stage
+    from hairtool.usd.scene_io import time_sample_range
+
+    frames = [float(f) for f in frames]
+    if not frames:
+        raise UsageError("--frames: no frames given")
+    paths = frame_paths(output, frames)
+    for path in (paths[0], paths[-1]):
+        check_writable(path, "-o", (".png", ".exr"), "a .png or .exr image (one per frame)")
+    if chunk < 1:
+        raise UsageError("--chunk must be at least 1")
+    posed = options.get("guides")
+    what, file = ("--guides", os.fspath(posed)) if posed is not None else ("the stage", scene)
+    _check_in_span(what, frames, time_sample_range(open_stage(file)), file)
+    start = time.perf_counter()
+    pieces = [tuple(frames[s : s + chunk]) for s in range(0, len(frames), chunk)]
+    results: dict[int, dict] = {}
+    failed = []
+
+    def on_done(key: str, result: dict | None, error: BaseException | None) -> None:
+        index = int(key.rsplit("-", 1)[1])
+        if error is None:
+            results[index] = result
+        else:
+            text = "".join(traceback.format_exception_only(type(error), error)).strip()
+            failed.append({"chunk": index, "frames": [pieces[index][0], pieces[index][-1]], "error": text})
+        if progress:
+            progress(len(results) + len(failed), len(pieces))
+
+    # a chunk of one frame and no # in the name would write the name as given: always pass the pattern
+    pattern = output if "#" in os.path.basename(os.fspath(output)) else None
+    if pattern is None:
+        stem, ext = os.path.splitext(os.fspath(output))
+        pattern = f"{stem}.####{ext}" if len(frames) > 1 else os.fspath(output)
+    tasks = [
+        (f"hairtool-preview-{i}", _preview_task, (os.fspath(scene), pattern, p, frames[0], options))
+        for i, p in enumerate(pieces)
+    ]
+    used = _run_tasks(tasks, scheduler, workers, on_done)
+    seconds = time.perf_counter() - start
+    done = [results[i] for i in sorted(results)]
+    per_frame = [f for r in done for f in r["frames"]]
+    render = sum(r["timings"]["render"] for r in done)
+    report = {
+        "ok": not failed,
+        "command": "preview",
+        "scene": os.fspath(scene),
+        "guides": os.fspath(posed) if posed is not None else None,
+        "output": [str(p) for p in paths],
+        "frames": per_frame,
+        "workers": used,
+        "chunks": [
+            {
+                "chunk": i,
+                "frames": [pieces[i][0], pieces[i][-1]],
+                "pid": results[i]["pid"],
+                "device": results[i]["device"],
+                "seconds": results[i]["timings"]["frames"],
+            }
+            for i in sorted(results)
+        ],
+        "failed": failed,
+        "timings": {"frames": round(seconds, 6), "render": round(render, 6)},
+        "fps": {
+            "render": round(len(per_frame) / render, 3) if render > 0 else None,
+            "end_to_end": round(len(per_frame) / seconds, 3) if seconds > 0 else None,
+        },
+        "notes": list(dict.fromkeys(n for r in done for n in r.get("notes", []))),
+    }
+    if done:
+        for key in ("resolution", "samples", "camera", "hair", "plan"):
+            report[key] = done[0][key]
+        report["device"] = done[0]["device"]
+    return report

@@ -153,6 +153,10 @@ def test_frames_of_a_stage_with_final_hair(head_turn, tmp_path):
         (("--frames", "0-30", "--guides", "TURN"), "frame 0 is outside the time samples of TURN"),
         (("--frames", "3-1"), "runs backwards"),
         (("--frames", "1-3", "--aov", "depth"), "AOVs (depth) are EXR channels"),
+        (("--scheduler", "local"), "--scheduler: only with --frames"),
+        (("--frames", "1-3", "--guides", "TURN", "--workers", "2"), "--workers 2: sets the size of a"),
+        (("--frames", "1-3", "--guides", "TURN", "--chunk", "0"), "--chunk must be at least 1"),
+        (("--frames", "0-3", "--guides", "TURN", "--chunk", "2"), "frame 0 is outside the time samples"),
     ],
 )
 def test_usage_errors_exit_2_and_write_nothing(head_turn, cli, tmp_path, args, message):
@@ -189,3 +193,39 @@ def test_posed_file_without_the_guides_is_bad_input(head_turn, cli, tmp_path):
     assert r.exit_code == 3, r.stderr
     assert "does not hold the guide prims the bake /Groom/hairtool/bake" in r.stderr
     assert not list(tmp_path.glob("*.png"))
+
+
+def _png_bytes(paths):
+    return [Path(p).read_bytes() for p in paths]
+
+
+def test_farm_chunks_write_the_same_frames_as_one_run(head_turn, cli, tmp_path):
+    """preview --frames in chunks (in this process, then on a Dask local cluster of two workers): the
+    same PNG bytes as one run, so every chunk shares the automatic camera of the range's first frame."""
+    from hairtool import api, farm
+
+    baked, turn = head_turn
+    settings = {"resolution": (64, 64), "samples": 1, "shadow_resolution": 128}
+    frames = [1, 2, 3, 4, 5]
+    one = api.preview_frames(
+        baked, tmp_path / "one.####.png", frames, guides=turn, settings=settings, device="cpu"
+    )
+    want = _png_bytes(one["output"])
+    assert len(set(want)) == len(want)  # the hair moves: every frame differs
+    parts = farm.preview_frames(
+        str(baked), str(tmp_path / "part.####.png"), frames, chunk=2, guides=turn, settings=settings,
+        device="cpu",
+    )  # fmt: skip
+    assert parts["ok"] and [c["frames"] for c in parts["chunks"]] == [[1, 2], [3, 4], [5, 5]]
+    assert [f["frame"] for f in parts["frames"]] == frames and parts["workers"] == 1
+    assert _png_bytes(parts["output"]) == want
+    pytest.importorskip("dask.distributed")
+    r = cli(
+        "preview", baked, "--guides", turn, "--frames", "1-5", "--chunk", "3", "--scheduler", "local",
+        "--workers", "2", "-o", tmp_path / "dask.####.png", "--resolution", "64x64", "--samples", "1",
+        "--set", "shadow_resolution=128", "--device", "cpu", "--json",
+    )  # fmt: skip
+    assert r.exit_code == 0, r.stderr
+    report = json.loads(r.stdout)
+    assert report["workers"] == 2 and [c["frames"] for c in report["chunks"]] == [[1, 3], [4, 5]]
+    assert _png_bytes(report["output"]) == want

@@ -109,7 +109,8 @@ def preview_frames(
     layers: Sequence[SettingsLayer] = (),
     device: str = "auto",
     progress: Callable[[int, int], None] | None = None,
-    writers: int = 2,
+    writers: int | None = None,
+    framing_frame: float | None = None,
 ) -> dict:
     """Render ``frames`` (USD time codes) of SCENE to the images of :func:`frame_paths`; returns the
     report (``--json``): the files, per-frame stage times (read, interpolate, tessellate, render and
@@ -119,8 +120,11 @@ def preview_frames(
     ``hairtool interpolate --guides`` takes; without it the stage's own guides at each frame. With
     ``guides`` the hair is the stage's bake (``hair`` may name it; a stage with several needs it).
     Settings as :func:`hairtool.preview.render.preview_image`; ``--turntable`` does not combine with
-    frames. UsageError (nothing written) for a bad output name, frames outside the time samples or a
-    bad setting; InputError for a bad stage or posed file."""
+    frames. ``writers``: threads encoding the images (default: half the CPUs, 2 to 8).
+    ``framing_frame``: the frame the automatic camera frames (default the first of ``frames``; a farm
+    chunk passes the range's first, so every chunk shares one camera). UsageError (nothing written)
+    for a bad output name, frames outside the time samples or a bad setting; InputError for a bad
+    stage or posed file."""
     from hairtool.image import write_image
     from hairtool.paths import check_writable
     from hairtool.preview.gpu import choose_device, device_report, render_on
@@ -150,6 +154,9 @@ def preview_frames(
     frames = [float(f) for f in frames]
     if not frames:
         raise UsageError("--frames: no frames given")
+    if writers is None:
+        writers = min(8, max(2, (os.cpu_count() or 2) // 2))
+    frame0 = frames[0] if framing_frame is None else float(framing_frame)
     base = settings if isinstance(settings, PreviewSettings) else None
     layers = list(layers)
     if settings is not None and base is None:
@@ -184,7 +191,7 @@ def preview_frames(
     stage = open_stage(file)
     span = time_sample_range(stage)
     if posed is None:
-        _check_in_span("the stage", frames, span, file)
+        _check_in_span("the stage", [*frames, frame0], span, file)
     with timer("read_scene"):
         # static parts read once: settings, bake data, rest guides, the camera's choice
         scene, curves, info = read_scene(
@@ -217,10 +224,19 @@ def preview_frames(
             mesh_stage, mesh_file = posed_stage, posed
             animated = True
     facing = info.get("facing")
+    points0 = {k: v[0] for k, v in points.items()}  # the guides at the framing frame
+    if frame0 != frames[0]:
+        for b in baked:
+            if posed is not None:
+                points0[b.path] = _posed_points(posed, b, [frame0], file)[0]
+            else:
+                from hairtool.usd.read import read_guide_points
+
+                points0[b.path] = read_guide_points(file, list(b.guide_paths), [frame0])[0]
     if info.get("cameras") and baked and (posed is not None or animated):
-        # the automatic camera frames the side the posed groom faces at the first frame
-        first_mesh = read_meshes(mesh_stage, mesh_file, settings.mesh_color, frames[0])
-        guides0 = [(b.rest_guides, points[b.path][0]) for b in baked]
+        # the automatic camera frames the side the posed groom faces at the framing frame
+        first_mesh = read_meshes(mesh_stage, mesh_file, settings.mesh_color, frame0)
+        guides0 = [(b.rest_guides, points0[b.path]) for b in baked]
         facing = posed_facing(guides0, first_mesh, scene.up_axis)
     _check_memory(scene.resolution, settings.samples, info.get("settings_from", {}).get("resolution"))
 
@@ -240,6 +256,21 @@ def preview_frames(
     start_all = time.perf_counter()
     render_total = 0.0
     fixed_camera = None
+    if info.get("cameras") and baked and frame0 != frames[0]:
+        # a chunk of a longer range: the automatic camera of the range's first frame
+        shot0 = replace(scene, mesh=read_meshes(mesh_stage, mesh_file, settings.mesh_color, frame0))
+        curves0 = list(curves)
+        for b in baked:
+            pts = points0[b.path]
+            thresholds, num_levels = levels[b.path]
+            centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0)) if len(pts) else np.zeros(3)
+            level = choose_level(
+                thresholds, float(np.linalg.norm(centre - scene.camera.position)), num_levels, settings.lod
+            )
+            curves0.append(
+                interpolated_curves(replace(b, guide_points=pts, level=level), interpolators[b.path])
+            )
+        fixed_camera = _framed(shot0, curves0, facing, settings)[0][1]
     try:
         for index, (t, path) in enumerate(zip(frames, paths, strict=True)):
             times: dict[str, float] = {}
