@@ -63,6 +63,53 @@ def plan_levels(bake: Bake, recipe: dict) -> list[LevelPlan]:
     return plans
 
 
+#: Continuous LOD: of each level's distance interval, the last quarter blends into the next level.
+BLEND_BAND = 0.25
+#: A child level i + 1 drops fades out over this share of the blend (staggered by its rank).
+FADE_SHARE = 0.25
+
+
+def blend_plan(bake: Bake, recipe: dict, level: float) -> LevelPlan:
+    """The LOD between level ``i = floor(level)`` and ``i + 1`` at ``s = level - i`` (continuous LOD,
+    the seed's "fewer lines, thicker lines" changing with distance): level i's children (a superset
+    of level i + 1's: ranks below non-increasing fractions); the ones level i + 1 drops fade out one
+    after another, a child at position ``t`` in the dropped ranks (0 next to the kept ones' edge...)
+    over ``s`` in ``[t (1 - w), t (1 - w) + w]`` (``w`` = :data:`FADE_SHARE`), so on average ``1 - s``
+    of them are left; widths take the lerped factor (1/sqrt of the lerped fraction where the levels
+    scale by coverage, else the lerped ``width_scale``; artist width maps lerped too). The drawn
+    groom changes continuously with s: no strand pops between frames. s = 0 is level i exactly and
+    s = 1 level i + 1's strands and widths; the samples per strand are level i's (they switch at 1)."""
+    plans = plan_levels(bake, recipe)
+    i = min(max(int(np.floor(level)), 0), len(plans) - 1)
+    s = float(level) - i
+    if i >= len(plans) - 1 or s <= 0.0:
+        return plans[i]
+    s = min(s, 1.0)
+    lv_a, lv_b = recipe["lod"][i], recipe["lod"][i + 1]
+    children = plans[i].children
+    f_a, f_b = float(lv_a["fraction"]), float(lv_b["fraction"])
+    p_a = np.full(len(children), f_a)
+    p_b = np.full(len(children), f_b)
+    if bake.lod_density is not None:
+        p_a = p_a * bake.lod_density[children, i]
+        p_b = p_b * bake.lod_density[children, i + 1]
+    rank = bake.lod_rank[children]
+    dropped = rank >= p_b
+    t = np.where(dropped, (p_a - rank) / np.maximum(p_a - p_b, 1e-12), 0.0).clip(0.0, 1.0)
+    w = FADE_SHARE
+    fade = np.where(dropped, np.clip(1.0 - (s - t * (1.0 - w)) / w, 0.0, 1.0), 1.0)
+    f = f_a + s * (f_b - f_a)
+    ws_a, ws_b = float(lv_a["width_scale"]), float(lv_b["width_scale"])
+    scale_a = ws_a or 1.0 / np.sqrt(f_a)
+    scale_b = ws_b or 1.0 / np.sqrt(f_b)
+    scale = 1.0 / np.sqrt(f) if not (ws_a or ws_b) else scale_a + s * (scale_b - scale_a)
+    mult = np.full(len(children), scale) * fade
+    if bake.lod_width is not None:
+        wa, wb = bake.lod_width[children, i], bake.lod_width[children, i + 1]
+        mult = mult * (wa + s * (wb - wa))
+    return LevelPlan(children, plans[i].points, mult, plans[i].distance)
+
+
 def level_primvars(bake: Bake, children: np.ndarray) -> dict[str, Primvar]:
     """Uniform primvars a renderer or a later tool needs on the output curves."""
     children = np.asarray(children)

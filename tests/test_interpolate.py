@@ -414,3 +414,47 @@ def test_degenerate_guides_interpolate_without_nan():
         out, widths = Interpolator(b, curves, interp.recipe, 0.01)()
         assert np.isfinite(out).all() and np.isfinite(widths).all() and (widths > 0).all()
         np.testing.assert_allclose(out[:, 0], b.root_position, atol=1e-4)
+
+
+def test_continuous_lod_blends_levels_without_pops(sample):
+    """blend_plan: level i at s = 0, level i + 1's strands and widths as s -> 1, and between them the
+    dropped strands fade out one after another: the drawn width (sum of multipliers) moves in small
+    steps, never a jump; choose_lod blends only in the band before each threshold."""
+    from hairtool.lod import FADE_SHARE, blend_plan
+    from hairtool.usd.scene_io import choose_lod
+
+    recipe = load_recipe(None, {"children.count": 3000})
+    d = recipe_to_dict(recipe)
+    level = {"points": 16, "width_scale": 0.0, "density_image": "", "width_image": ""}
+    d["lod"] = [
+        {**level, "fraction": 1.0, "width_scale": 1.0, "distance": 0.0},
+        {**level, "fraction": 0.4, "points": 8, "distance": 200.0},
+        {**level, "fraction": 0.1, "points": 4, "distance": 600.0},
+    ]
+    b = bake(sample, recipe)
+    plans = plan_levels(b, d)
+    at0 = blend_plan(b, d, 1.0)
+    np.testing.assert_array_equal(at0.children, plans[1].children)
+    np.testing.assert_array_equal(at0.width_multiplier, plans[1].width_multiplier)
+    near1 = blend_plan(b, d, 1.0 + 1 - 1e-9)
+    drawn = near1.children[near1.width_multiplier > 0]
+    np.testing.assert_array_equal(drawn, plans[2].children)
+    np.testing.assert_allclose(near1.width_multiplier[near1.width_multiplier > 0], plans[2].width_multiplier)
+    totals = []
+    for s in np.linspace(0.0, 1.0, 201):
+        p = blend_plan(b, d, 1.0 + min(s, 1 - 1e-9))
+        assert np.isfinite(p.width_multiplier).all() and (p.width_multiplier >= 0).all()
+        totals.append(p.width_multiplier.sum())
+    steps = np.abs(np.diff(totals))
+    change = totals[0] - totals[-1]  # fewer, thicker strands: less total width (sqrt(f) of it)
+    # a discrete switch is one step of the whole change; here each step of s = 1/200 moves at most a
+    # few strands' fades (900 dropped strands, each over FADE_SHARE of s): under 5 % of the change
+    assert change > 0 and steps.max() < 0.05 * change, (steps.max(), change)
+    assert FADE_SHARE < 1
+    # the choice: whole levels outside the band, a fraction inside it
+    th = (200.0, 600.0)
+    assert [choose_lod(th, x, 3) for x in (0.0, 149.0, 199.9, 200.0, 500.0, 700.0)][::3] == [0.0, 1.0]
+    assert choose_lod(th, 149.0, 3) == 0.0 and 0.0 < choose_lod(th, 175.0, 3) < 1.0
+    assert choose_lod(th, 199.99, 3) < 1.0 and choose_lod(th, 200.0, 3) == 1.0
+    assert choose_lod(th, 550.0, 3) == 1.5 and choose_lod(th, 900.0, 3) == 2.0
+    assert choose_lod(th, 175.0, 3, blend=False) == 0.0 and choose_lod(th, 175.0, 3, forced=2) == 2.0

@@ -141,7 +141,7 @@ def preview_frames(
     from hairtool.usd.scene_io import (
         _bake_levels,
         bake_prim_paths,
-        choose_level,
+        choose_lod,
         posed_facing,
         read_camera,
         read_lights,
@@ -264,9 +264,10 @@ def preview_frames(
             pts = points0[b.path]
             thresholds, num_levels = levels[b.path]
             centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0)) if len(pts) else np.zeros(3)
-            level = choose_level(
-                thresholds, float(np.linalg.norm(centre - scene.camera.position)), num_levels, settings.lod
-            )
+            level = choose_lod(
+                thresholds, float(np.linalg.norm(centre - scene.camera.position)), num_levels, settings.lod,
+                settings.lod_blend,
+            )  # fmt: skip
             curves0.append(
                 interpolated_curves(replace(b, guide_points=pts, level=level), interpolators[b.path])
             )
@@ -293,9 +294,10 @@ def preview_frames(
                     thresholds, num_levels = levels[b.path]
                     eye = shot.camera.position if fixed_camera is None else fixed_camera.position
                     centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0)) if len(pts) else np.zeros(3)
-                    chosen[b.path] = choose_level(
-                        thresholds, float(np.linalg.norm(centre - eye)), num_levels, settings.lod
-                    )
+                    chosen[b.path] = choose_lod(
+                        thresholds, float(np.linalg.norm(centre - eye)), num_levels, settings.lod,
+                        settings.lod_blend,
+                    )  # fmt: skip
                     if device_hair is None or (fixed_camera is None and info.get("cameras")):
                         # the CPU's curves (on the GPU path: the first frame's, for the framing)
                         level_b = replace(b, guide_points=pts, level=chosen[b.path])

@@ -88,7 +88,10 @@ class _Level:
         )
         self.static = hair_prims([curves0], settings, spatial_order=False)  # strand order: self.children
         # the device set-up
-        rows = interpolator.child_inputs(s, self.children, mult)
+        rows = interpolator.child_inputs(s, self.children, 1.0)
+        self.order = order
+        self.width_base = rows["width_scale"].copy()  # times a blended LOD's multipliers per frame
+        rows["width_scale"] = np.ascontiguousarray(self.width_base * mult, self.width_base.dtype)
         self.rows = {name: g.upload(f"frames.{baked.path}.{level}.{name}", a) for name, a in rows.items()}
         self.n = n
         self.index = g.upload(f"frames.{baked.path}.{level}.index", index.astype(np.int64))
@@ -141,14 +144,14 @@ class GpuFrames:
             threads = self.gpu.threads
             kernel[-(-int(count) // threads), threads](*args)
 
-    def hair(self, baked, interpolator, level: int, guide_points, settings) -> DeviceHair:
+    def hair(self, baked, interpolator, level: float, guide_points, settings) -> DeviceHair:
         """The hair of one bake at one pose (``guide_points`` (P, 3), the baked guides' points)."""
         g, k = self.gpu, self.k
         key = (baked.path, int(level), settings.samples_per_span)
         t0 = time.perf_counter()
         lv = self._levels.get(key)
         if lv is None:
-            lv = self._levels[key] = _Level(self, baked, interpolator, level, guide_points, settings)
+            lv = self._levels[key] = _Level(self, baked, interpolator, int(level), guide_points, settings)
         t1 = time.perf_counter()
         pose = interpolator.pose_inputs(guide_points, lv.samples)
         args = {}
@@ -157,6 +160,12 @@ class GpuFrames:
                 value = g.upload(f"{lv.tag}.pose.{name}", np.ascontiguousarray(value))
             args[name] = value
         args.update(lv.rows)
+        if float(level) > int(level):  # continuous LOD between two levels: this frame's widths
+            from hairtool.lod import blend_plan
+
+            mult = blend_plan(baked.bake, baked.bake.recipe, float(level)).width_multiplier[lv.order]
+            blended = np.ascontiguousarray(lv.width_base * mult, lv.width_base.dtype)
+            args["width_scale"] = g.upload(f"{lv.tag}.width_blend", blended)
         t2 = time.perf_counter()
         from hairtool.interpolate import Interpolator
 

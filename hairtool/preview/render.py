@@ -950,12 +950,11 @@ def interpolated_curves(baked, interpolator=None) -> Curves:
     same uniform primvars (``hairtool:childId``, ...). ``interpolator``: one made for this bake
     before (an animation's frames share it: its set-up is per bake, not per pose).
     """
-    from hairtool.lod import level_primvars, plan_levels
+    from hairtool.lod import blend_plan, level_primvars
     from hairtool.normalize import expansion_index
 
     bake, recipe = baked.bake, baked.bake.recipe
-    plans = plan_levels(bake, recipe)
-    level = plans[min(max(int(baked.level), 0), len(plans) - 1)]
+    level = blend_plan(bake, recipe, float(baked.level))  # (a whole level: that level's plan)
     if interpolator is None:
         interpolator = make_interpolator(baked)
     points, widths = interpolator(
@@ -974,7 +973,7 @@ def interpolated_curves(baked, interpolator=None) -> Curves:
         counts=new_counts,
         basis=np.full(n, code, np.int8),
         widths=np.ascontiguousarray(widths.reshape(-1)[index], dtype=np.float32),
-        group_names=(f"{baked.path} (interpolated lod{baked.level})",),
+        group_names=(f"{baked.path} (interpolated lod{float(baked.level):g})",),
         primvars=level_primvars(bake, level.children),
     )
 

@@ -665,6 +665,7 @@ class PreviewSettings:
     samples_per_span: int = 3  # tessellation of cubic curves (segments per span); linear kept as is
     default_width: float = 0.0  # diameter where none is authored, scene units; 0: 0.08 mm in stage units
     lod: int = -1  # LOD level to force; -1: chosen from the camera distance
+    lod_blend: bool = True  # an interpolated bake blends levels continuously near each switch
     # hair material
     hair_color: tuple[float, float, float] = (0.30, 0.19, 0.11)  # where displayColor is not authored
     # where displayOpacity is not authored: 1, as USD renders an unauthored displayOpacity (opaque hair,
@@ -826,6 +827,7 @@ _RULES: dict[str, tuple] = {
     "samples_per_span": ("int", 1, 32),
     "default_width": ("float", 0.0, None),
     "lod": ("int", -1, None),
+    "lod_blend": ("bool",),
     "hair_color": ("color",),
     "hair_opacity": ("float", 0.0, 1.0),
     "diffuse": ("float", 0.0, None),

@@ -122,7 +122,8 @@ class BakedHair:
             ``hairtool interpolate`` reads them.
         guide_points: (P, 3) the guides' points at the rendered time, or None (the rest pose).
         meters_per_unit: the stage's units (the recipe's widths are millimetres).
-        level: the LOD level of the recipe to interpolate.
+        level: the LOD level of the recipe to interpolate; a fraction between two levels blends
+            them (continuous LOD, :func:`hairtool.lod.blend_plan`).
         guide_paths: the baked guide prims (``hairtool:bake:guides``), whose points a posed file
             (``preview --guides``) gives anew.
     """
@@ -132,7 +133,7 @@ class BakedHair:
     rest_guides: Curves
     guide_points: np.ndarray | None
     meters_per_unit: float
-    level: int = 0
+    level: float = 0
     guide_paths: tuple[str, ...] = ()
 
 
@@ -513,6 +514,26 @@ def _world_box(prims: Sequence[Usd.Prim], time: float | None = None) -> tuple[np
     return lo, hi
 
 
+def choose_lod(
+    thresholds: Sequence[float], distance: float, num_levels: int, forced: int = -1, blend: bool = True
+) -> float:
+    """:func:`choose_level`, continuous: in the last :data:`hairtool.lod.BLEND_BAND` of a level's
+    distance interval the level blends toward the next, reaching it at the next threshold (a
+    fraction between the two; :func:`hairtool.lod.blend_plan`). Whole with ``blend`` off, a forced
+    level, or at the last level."""
+    from hairtool.lod import BLEND_BAND
+
+    level = choose_level(thresholds, distance, num_levels, forced)
+    if forced >= 0 or not blend or level >= num_levels - 1:
+        return float(level)
+    lo = float(thresholds[level - 1]) if level > 0 else 0.0
+    hi = float(thresholds[level])
+    start = hi - BLEND_BAND * (hi - lo)
+    if not distance > start or hi <= start:
+        return float(level)
+    return level + min((distance - start) / (hi - start), 1.0)
+
+
 def choose_level(thresholds: Sequence[float], distance: float, num_levels: int, forced: int = -1) -> int:
     """The LOD level for a camera distance: how many thresholds are <= distance (clamped). A forced
     level (``--set lod=N``) the hair does not have is exit 2 (the one rule, ``check_in_range``)."""
@@ -840,8 +861,8 @@ def read_scene(
             b_lo, b_hi = _world_box(guide_prims, time)
             target = 0.5 * (b_lo + b_hi) if (b_hi >= b_lo).all() else np.zeros(3)
             distance = float(np.linalg.norm(target - cam.position))
-            level = choose_level(thresholds, distance, num_levels, settings.lod)
-            level_used = max(level_used, level)
+            level = choose_lod(thresholds, distance, num_levels, settings.lod, settings.lod_blend)
+            level_used = max(level_used, int(np.ceil(level)))
             baked.append(
                 BakedHair(
                     path_b,
