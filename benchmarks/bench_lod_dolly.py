@@ -145,7 +145,9 @@ def main() -> None:
     print()
     for way, s in summary.items():
         print(
-            f"- {way}: largest coverage change between neighbouring distances {s['max_step_jump']:.1%} (at {s['at']:.0f})"
+            f"- {way}: largest change of the coverage (relative to full detail's) between neighbouring "
+            f"distances {s['max_step_jump']:.3f} (between {s['between'][0]:.0f} and {s['between'][1]:.0f}); "
+            f"time {s['time_vs_full']:.2f} of full detail's on average"
         )
 
 

@@ -846,8 +846,7 @@ def resolve_kernel(
     the resolve of ``raster_tiles_kernel``: mode 0 alpha to coverage (the kept key of each sample),
     mode 1 k-buffer (the k nearest, then the tail, then the mesh), mode 2 analytic coverage (the kept
     fragment's colour, else the nearest's, over the coverage 1 - exp(-tail[.., 0]), then the mesh).
-    k0: the light of shadow slot 0 (the
-    shadow AOV's), -1 for none."""
+    k0: the light of shadow slot 0 (the shadow AOV's), -1 for none."""
     px, py = cuda.grid(2)
     height, width = out_depth.shape
     if px >= width or py >= height:

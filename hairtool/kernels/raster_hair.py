@@ -797,7 +797,8 @@ def _fragment(
 ):
     """Depth-test one hair fragment (segment k at screen parameter tt, geometric alpha) at sample
     (ix, iy) of the tile and keep it: alpha to coverage (nearest passing fragment), analytic coverage
-    (nearest fragment, and the sample's transmittance times 1 - alpha) or k-buffer.
+    (the sample's transmittance times 1 - alpha; the nearest passing and the nearest fragment) or
+    k-buffer.
 
     ``front`` holds per sample the :func:`depth_key` a fragment must beat: the nearest mesh's, and
     with alpha to coverage the kept fragment's once nearer; with analytic coverage the mesh's until
@@ -1587,8 +1588,9 @@ def raster_tiles_kernel(
     exact) composited behind them. MODE_ANALYTIC (opaque hair): every fragment in front of the mesh
     multiplies the sample's transmittance by 1 - alpha (the product does not depend on the order, so
     the coverage of the union of strands is exact, 1 - prod(1 - alpha_i), for strands that cross at
-    random), and the nearest fragment gives the sample its colour over that coverage; a sample whose
-    transmittance falls below :data:`SATURATED` is fully covered and takes nothing more.
+    random), and the alpha-to-coverage choice (else the nearest fragment) gives the sample its colour
+    over that coverage; a sample whose transmittance falls below :data:`SATURATED` is fully covered and
+    then takes only fragments nearer than its kept one.
     """
     parallel_range(
         _raster_tiles_kernel_part,
