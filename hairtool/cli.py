@@ -659,7 +659,9 @@ def preview(
         prefetch.start("preview")  # an empty cache: a second core compiles kernels ahead
     if frames is None:
         given = [
-            flag for flag, v in (("--chunk", chunk), ("--scheduler", scheduler), ("--workers", workers)) if v
+            flag
+            for flag, v in (("--chunk", chunk), ("--scheduler", scheduler), ("--workers", workers))
+            if v is not None
         ]
         if given:
             raise UsageError(f"{', '.join(given)}: only with --frames (the farm form of an animation)")
