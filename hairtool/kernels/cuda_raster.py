@@ -870,8 +870,11 @@ def resolve_kernel(
             cg = 0.0
             cb = 0.0
             trans = 1.0
-            if mode == 0:
-                key = vbuf[siy, six]
+            if mode != 1:
+                # alpha to coverage: the sample's kept key (hair or mesh); analytic: the kept hair
+                # fragment's, else the nearest's, and the mesh's apart
+                kept = vbuf[siy, six] if mode == 0 else kbuf[siy, six, 0]
+                key = kept if (mode == 0 or kept != EMPTY_KEY) else kbuf[siy, six, 1]
                 ident = key_ident(key) if key != EMPTY_KEY else np.int64(-1)
                 if ident >= id_base:
                     seg = ident - id_base
@@ -906,62 +909,26 @@ def resolve_kernel(
                         vis,
                     )
                     trans = 0.0
+                    if mode == 2:  # that colour over the sample's coverage
+                        depth = tail[siy, six, 0]
+                        trans = math.exp(-from_fixed(depth)) if depth < SATURATED_DEPTH else 0.0
+                        cover = 1.0 - trans
+                        cr *= cover
+                        cg *= cover
+                        cb *= cover
                     z = key_z(key)
-                    if k0 >= 0 and z < zmin:
-                        vis_front = vis[k0]
-                    zmin = min(zmin, z)
-                mkey = key if (ident >= 0 and ident < id_base) else EMPTY_KEY
-            elif mode == 2:
-                kept = kbuf[siy, six, 0]
-                key = kept if kept != EMPTY_KEY else kbuf[siy, six, 1]
-                if key != EMPTY_KEY:
-                    seg = key_ident(key) - id_base
-                    a = seg_start[seg]
-                    u = _kept_parameter(seg, a, six, siy, screen, points, widths, clip, depth_row, view)
-                    cr, cg, cb = shade_hair_fragment(
-                        seg,
-                        u,
-                        six,
-                        siy,
-                        seg_start,
-                        seg_curve,
-                        points,
-                        tangents,
-                        colors,
-                        color_per_vertex,
-                        vertex_vis,
-                        per_pixel_shadow,
-                        bias,
-                        noise_amount,
-                        strand_ids,
-                        seed,
-                        eye,
-                        persp,
-                        lights,
-                        material,
-                        smaps,
-                        light_clip,
-                        light_depth_row,
-                        light_params,
-                        taps,
-                        vis,
-                    )
-                    depth = tail[siy, six, 0]
-                    trans = math.exp(-from_fixed(depth)) if depth < SATURATED_DEPTH else 0.0
-                    cover = 1.0 - trans
-                    cr *= cover
-                    cg *= cover
-                    cb *= cover
-                    z = key_z(key)
-                    if kept != EMPTY_KEY:  # the depth AOV: the kept fragment's, as the CPU's
+                    if key == kept:  # the depth AOV: the kept fragment's, as the CPU's
                         if k0 >= 0 and z < zmin:
                             vis_front = vis[k0]
                         zmin = min(zmin, z)
-                    elif z < znear:  # (used where the pixel has no kept fragment nor mesh)
+                    elif z < znear:  # (analytic: used where the pixel has no kept fragment nor mesh)
                         znear = z
                         if k0 >= 0:
                             vis_near = vis[k0]
-                mkey = mesh_buf[siy, six]
+                if mode == 0:
+                    mkey = key if (ident >= 0 and ident < id_base) else EMPTY_KEY
+                else:
+                    mkey = mesh_buf[siy, six]
             else:
                 for q in range(kcap):
                     key = kbuf[siy, six, q]
