@@ -616,6 +616,26 @@ def _write_stage(stages: Stages, description: str):
     stages.timings["write"] -= stages.timings.get("interpolate", 0.0) - before
 
 
+def _settings_layers(settings, labels, **options):
+    """(base PreviewSettings or None, settings layers) of a preview call: ``settings`` (a mapping of
+    setting values, or a PreviewSettings used as the base), then the keyword options given (not
+    None); one setting in both is a UsageError naming each."""
+    from hairtool.preview.scene import PreviewSettings, SettingsLayer
+
+    labels = dict(labels or {})
+    options = {k: (tuple(v) if k == "aovs" else v) for k, v in options.items() if v is not None}
+    base = settings if isinstance(settings, PreviewSettings) else None
+    given = {} if base is not None or settings is None else dict(settings)
+    for name in sorted(set(options) & set(given)):
+        first = labels.get(name, f"{name}={options[name]!r}")
+        raise UsageError(f"{first} and settings {name}={given[name]!r} both set {name}: give one")
+    layers = [
+        SettingsLayer(given, labels=labels, source="settings"),
+        SettingsLayer(options, labels=labels, source="argument"),
+    ]
+    return base, [layer for layer in layers if layer.values]
+
+
 def preview_frames(
     scene: str | os.PathLike,
     output: str | os.PathLike,
@@ -640,19 +660,8 @@ def preview_frames(
     ``progress(done, total)`` is called after each frame; ``framing_frame``: the frame the automatic
     camera frames (default the first; :func:`hairtool.farm.preview_frames` passes the range's)."""
     from hairtool.preview.frames import preview_frames as run
-    from hairtool.preview.scene import SettingsLayer
 
-    labels = dict(labels or {})
-    options = {"resolution": resolution, "samples": samples, "aovs": aovs}
-    options = {k: (tuple(v) if k == "aovs" else v) for k, v in options.items() if v is not None}
-    given = dict(settings or {})
-    for name in sorted(set(options) & set(given)):
-        first = labels.get(name, f"{name}={options[name]!r}")
-        raise UsageError(f"{first} and settings {name}={given[name]!r} both set {name}: give one")
-    layers = [
-        SettingsLayer(given, labels=labels, source="settings"),
-        SettingsLayer(options, labels=labels, source="argument"),
-    ]
+    base, layers = _settings_layers(settings, labels, resolution=resolution, samples=samples, aovs=aovs)
     return run(
         scene,
         output,
@@ -660,7 +669,8 @@ def preview_frames(
         guides=guides,
         camera=camera,
         hair=hair,
-        layers=[layer for layer in layers if layer.values],
+        settings=base,
+        layers=layers,
         device=device,
         progress=progress,
         framing_frame=framing_frame,
@@ -706,28 +716,11 @@ def preview(
     ``report`` is the ``--json`` object: camera, facing direction, lights, hair, passes, timings,
     notes (``note:`` thin hair, ``warning:`` what the preview ignores).
     """
-    from hairtool.errors import UsageError
     from hairtool.preview.render import preview_image
-    from hairtool.preview.scene import PreviewSettings, SettingsLayer
 
-    labels = dict(labels or {})
-    options = {
-        "resolution": resolution,
-        "samples": samples,
-        "aovs": aovs,
-        "view": view,
-        "turntable": turntable,
-    }
-    options = {k: (tuple(v) if k == "aovs" else v) for k, v in options.items() if v is not None}
-    base = settings if isinstance(settings, PreviewSettings) else None
-    given = {} if base is not None or settings is None else dict(settings)
-    for name in sorted(set(options) & set(given)):
-        first = labels.get(name, f"{name}={options[name]!r}")
-        raise UsageError(f"{first} and settings {name}={given[name]!r} both set {name}: give one")
-    layers = [
-        SettingsLayer(given, labels=labels, source="settings"),
-        SettingsLayer(options, labels=labels, source="argument"),
-    ]
+    base, layers = _settings_layers(
+        settings, labels, resolution=resolution, samples=samples, aovs=aovs, view=view, turntable=turntable
+    )
     return preview_image(
         scene,
         output,
@@ -735,7 +728,7 @@ def preview(
         hair=hair,
         settings=base,
         frame=frame,
-        layers=[layer for layer in layers if layer.values],
+        layers=layers,
         keep_image=image,
         device=device,
     )
