@@ -19,7 +19,6 @@ JSON object).
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import os
 import statistics
@@ -138,11 +137,9 @@ def head_turn_rows(args) -> dict:
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        spec = importlib.util.spec_from_file_location(
-            "make_sample", HERE.parent / "sample_assets" / "make_sample_groom.py"
-        )
-        make = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(make)
+        from _common import sample_module
+
+        make = sample_module()
         make.main(
             ["-o", str(tmp / "rest.usda"), "--animated", str(tmp / "turn.usda"), "--frames", str(args.frames)]
         )

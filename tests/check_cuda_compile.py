@@ -79,18 +79,13 @@ def record(path: str) -> None:
 def frames_on_the_gpu() -> None:
     """An animation's frames with the children made on the device (hairtool.preview.gpu_frames):
     a small head turn's bake, two frames, its meshes hidden (the simulator is slow on them)."""
-    import importlib.util
-
     from hairtool import api
+    from tests.conftest import sample_module
     from tests.test_cuda_geometry import _meshes_hidden
 
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        spec = importlib.util.spec_from_file_location(
-            "make_sample", ROOT / "sample_assets" / "make_sample_groom.py"
-        )
-        make_sample = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(make_sample)
+        make_sample = sample_module()
         make_sample.main(
             [
                 "-o",

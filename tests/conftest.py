@@ -13,6 +13,19 @@ FIXTURES = Path(__file__).resolve().parent / "fixtures"
 ASSETS = Path(os.environ.get("HAIRTOOL_ASSETS", REPO.parent / "shared" / "assets"))
 SAMPLE = REPO / "sample_assets" / "sample_groom.usda"
 
+
+def sample_module():
+    """``sample_assets/make_sample_groom.py`` as a module (its builders and ``main``)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "make_sample_groom", REPO / "sample_assets" / "make_sample_groom.py"
+    )
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 #: Each real asset: file, and the prims that select its guides and scalp for commands that
 #: need one groom (validate checks every prim without them).
 ASSET_GROOMS = {

@@ -173,17 +173,11 @@ def test_frames_on_the_gpu_match_the_cpu_frames(tmp_path):
     """``preview --frames --device cuda`` (children interpolated and tessellated on the device,
     :mod:`hairtool.preview.gpu_frames`) against the CPU's frames of a small head turn: the same
     images within the GPU preview's tolerance, and the device path really ran."""
-    import importlib.util
-
     from hairtool import api
     from hairtool.image import read_image
-    from tests.conftest import REPO
+    from tests.conftest import sample_module
 
-    spec = importlib.util.spec_from_file_location(
-        "make_sample", REPO / "sample_assets" / "make_sample_groom.py"
-    )
-    make_sample = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(make_sample)
+    make_sample = sample_module()
     make_sample.main(
         [
             "-o",

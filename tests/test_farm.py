@@ -7,21 +7,10 @@ import os
 
 import numpy as np
 import pytest
-from conftest import REPO, SAMPLE
+from conftest import SAMPLE, sample_module
 from pxr import Usd, UsdGeom
 
 from hairtool import farm
-
-
-def _sample_module():
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location(
-        "make_sample_groom", REPO / "sample_assets" / "make_sample_groom.py"
-    )
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 @pytest.fixture(scope="module")
@@ -31,7 +20,7 @@ def scene(tmp_path_factory):
 
     folder = tmp_path_factory.mktemp("farm")
     groom, _ = read_groom(SAMPLE)
-    frames = _sample_module().build_head_turn_animation(groom, frames=6)
+    frames = sample_module().build_head_turn_animation(groom, frames=6)
     posed = folder / "anim.usdc"
     write_groom(posed, groom, points_by_time=frames)
     baked = folder / "baked.usdc"

@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import json
 
 import numpy as np
 import pytest
-from conftest import REPO, SAMPLE, usd_validation_errors
+from conftest import SAMPLE, sample_module, usd_validation_errors
 from golden import assert_golden
 
 from hairtool.bake import bake
@@ -18,15 +17,6 @@ from hairtool.lod import plan_levels
 from hairtool.recipe import load_recipe, recipe_to_dict
 from hairtool.spatial import ScalpLocator
 from hairtool.usd import read_groom
-
-
-def _sample_module():
-    spec = importlib.util.spec_from_file_location(
-        "make_sample_groom", REPO / "sample_assets" / "make_sample_groom.py"
-    )
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 @pytest.fixture(scope="module")
@@ -345,7 +335,7 @@ def test_interpolate_animated_guides(cli, tmp_path, sample):
 
     from hairtool.usd import write_groom
 
-    make = _sample_module()
+    make = sample_module()
     frames = make.build_head_turn_animation(sample, frames=4)
     posed = tmp_path / "posed.usdc"
     write_groom(posed, sample, points_by_time=frames)
@@ -375,7 +365,7 @@ def test_interpolate_rejects_mismatched_pose(cli, tmp_path):
     baked = tmp_path / "baked.usdc"
     assert cli("bake", SAMPLE, "-o", baked, "--children", "200").exit_code == 0
     other = tmp_path / "other.usda"
-    make = _sample_module()
+    make = sample_module()
     write_groom = __import__("hairtool.usd", fromlist=["write_groom"]).write_groom
     write_groom(other, make.build_sample_groom(num_guides=120))
     out = tmp_path / "o.usdc"

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
@@ -11,9 +10,9 @@ import pytest
 
 from hairtool.errors import UsageError
 from hairtool.preview.frames import frame_paths
+from tests.conftest import sample_module
 from tests.golden import assert_golden
 
-REPO = Path(__file__).resolve().parent.parent
 SMALL = ("--resolution", "96x96", "--samples", "2", "--set", "shadow_resolution=256", "--device", "cpu")
 
 
@@ -23,11 +22,7 @@ def head_turn(tmp_path_factory):
     from hairtool.api import bake
 
     folder = tmp_path_factory.mktemp("frames")
-    spec = importlib.util.spec_from_file_location(
-        "make_sample", REPO / "sample_assets" / "make_sample_groom.py"
-    )
-    make_sample = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(make_sample)
+    make_sample = sample_module()
     make_sample.main(
         ["-o", str(folder / "rest.usda"), "--animated", str(folder / "turn.usda"), "--frames", "24"]
     )

@@ -527,15 +527,9 @@ def test_sample_pipeline_simulate_then_interpolate_frames(cli, tmp_path):
     """The README's lines on a short head turn: the sample's physics scene (gravity, a head sphere
     and a neck capsule turning with the head), simulate, then interpolate --frames the bake of the rest
     groom with the simulated guides; and simulate on the bake output itself."""
-    import importlib.util
+    from conftest import sample_module
 
-    from conftest import REPO
-
-    spec = importlib.util.spec_from_file_location(
-        "make_sample", REPO / "sample_assets" / "make_sample_groom.py"
-    )
-    make_sample = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(make_sample)
+    make_sample = sample_module()
     make_sample.main(
         [
             "-o",
