@@ -183,6 +183,16 @@ def _client(scheduler: str | None, workers: int):
     return Client(scheduler), None
 
 
+def _task_index(key: str) -> int:
+    """The index a task key ends in (``hairtool-chunk-3``: 3)."""
+    return int(key.rsplit("-", 1)[1])
+
+
+def _error_text(error: BaseException) -> str:
+    """A failed task's exception as one line of text, for the report."""
+    return "".join(traceback.format_exception_only(type(error), error)).strip()
+
+
 def _run_tasks(
     tasks: list[tuple[str, Callable, tuple]],
     scheduler: str | None,
@@ -278,11 +288,11 @@ def interpolate_frames(
     done = [0]
 
     def on_done(key: str, result: dict | None, error: BaseException | None) -> None:
-        index = int(key.rsplit("-", 1)[1])
+        index = _task_index(key)
         if error is None:
             report.chunks.append(result)
         else:
-            text = "".join(traceback.format_exception_only(type(error), error)).strip()
+            text = _error_text(error)
             report.failed.append({"chunk": index, "error": text})
         done[0] += 1
         if progress:
@@ -376,13 +386,13 @@ def bake_many(
     done = [0]
 
     def on_done(key: str, result: dict | None, error: BaseException | None) -> None:
-        index = int(key.rsplit("-", 1)[1])
+        index = _task_index(key)
         if error is not None:
             result = {
                 "groom": grooms[index],
                 "ok": False,
                 "exit_code": 1,
-                "error": "".join(traceback.format_exception_only(type(error), error)).strip(),
+                "error": _error_text(error),
             }
         (report.chunks if result["ok"] else report.failed).append(result)
         done[0] += 1
@@ -451,11 +461,11 @@ def preview_frames(
     failed = []
 
     def on_done(key: str, result: dict | None, error: BaseException | None) -> None:
-        index = int(key.rsplit("-", 1)[1])
+        index = _task_index(key)
         if error is None:
             results[index] = result
         else:
-            text = "".join(traceback.format_exception_only(type(error), error)).strip()
+            text = _error_text(error)
             failed.append({"chunk": index, "frames": [pieces[index][0], pieces[index][-1]], "error": text})
         if progress:
             progress(len(results) + len(failed), len(pieces))
