@@ -6,8 +6,9 @@ units for lengths, seconds for time; masses from ``Material.density`` (kg/m^3) a
 ``meters_per_unit``.
 
 Everything here is in float64. The kernels are in ``hairtool/kernels/sim.py`` (serial ``nogil``
-kernels over a range of strands, run by ``hairtool.kernels.threads.parallel_range``); the plain-numpy
-twins are in ``tests/test_sim_solver.py``.
+kernels over a range of strands, run by ``hairtool.kernels.threads.parallel_range``), the mesh
+colliders' trees in ``hairtool/kernels/sim_mesh.py``; the plain-numpy twins are in
+``tests/test_sim_solver.py`` and ``tests/test_sim_mesh.py``.
 """
 
 from __future__ import annotations
@@ -223,6 +224,50 @@ def pack_colliders(colliders, num_frames: int, u: float, margin_m: float):
     return kinds, np.ascontiguousarray(prm), tri_range, mesh_pts, np.ascontiguousarray(mesh_tris)
 
 
+#: Mesh colliders of at most this many triangles are searched triangle by triangle: below it the
+#: tree's boxes cost more than the triangles they skip (per query at points around the mesh, on the
+#: 2-core development machine: 12 triangles 0.40 us brute force, 0.49 us through the tree; 20
+#: triangles 0.67 and 0.56 us; 80 triangles 2.1 and 0.93 us; the 8320 of the TressFX head 370 and
+#: about 3 to 5 us).
+BRUTE_FORCE_TRIANGLES = 16
+
+
+def pack_mesh_bvh(kinds, tri_range, mesh_pts, mesh_tris, brute_force_triangles: int | None = None):
+    """The mesh colliders' trees (:mod:`hairtool.kernels.sim_mesh`) for the arrays of
+    :func:`pack_colliders`: col_bvh (K,) int64, the root node of each mesh collider of more than
+    ``brute_force_triangles`` (default :data:`BRUTE_FORCE_TRIANGLES`) triangles (-1: searched triangle
+    by triangle, or not a mesh); bvh_tris
+    (T',) int64; bvh_node (N, 3) int64; bvh_box (F - 1, N, 6) float32, one set of boxes per frame
+    interval. The topology comes from the triangles' centroids at frame 0."""
+    from hairtool.kernels import sim as ks
+    from hairtool.kernels import sim_mesh as km
+
+    if brute_force_triangles is None:
+        brute_force_triangles = BRUTE_FORCE_TRIANGLES
+    K = len(kinds)
+    col_bvh = np.full(K, -1, np.int64)
+    tris_parts, node_parts = [], []
+    n_base = j_base = 0
+    for k in range(K):
+        t0, t1 = int(tri_range[k, 0]), int(tri_range[k, 1])
+        if kinds[k] != ks.MESH or t1 - t0 <= brute_force_triangles:
+            continue
+        centroid = np.ascontiguousarray(mesh_pts[0][mesh_tris[t0:t1]].mean(axis=1))
+        order, node = km.bvh_build(centroid, km.LEAF)
+        node[node[:, 2] == 0, 0] += n_base
+        node[:, 1] += j_base
+        col_bvh[k] = n_base
+        tris_parts.append(order + t0)
+        node_parts.append(node)
+        n_base += len(node)
+        j_base += len(order)
+    bvh_tris = np.ascontiguousarray(np.concatenate(tris_parts)) if tris_parts else np.zeros(0, np.int64)
+    bvh_node = np.ascontiguousarray(np.concatenate(node_parts)) if node_parts else np.zeros((0, 3), np.int64)
+    bvh_box = np.zeros((max(mesh_pts.shape[0] - 1, 0), len(bvh_node), 6), np.float32)
+    km.bvh_refit(mesh_pts, mesh_tris, bvh_tris, bvh_node, bvh_box)
+    return col_bvh, bvh_tris, bvh_node, bvh_box
+
+
 def _plan(effects: Effects) -> list[dict]:
     plan = []
     if effects.gravity is None:
@@ -249,6 +294,8 @@ def _simulate(rest_points, counts, root_points, root_frames, fps, material, effe
     import time
 
     from hairtool.kernels import sim as ks
+    from hairtool.kernels.scratch import thread_rows
+    from hairtool.kernels.sim_mesh import DEPTH
 
     t_start = time.perf_counter()
     rest = np.ascontiguousarray(np.asarray(rest_points, np.float64))
@@ -326,6 +373,8 @@ def _simulate(rest_points, counts, root_points, root_frames, fps, material, effe
         wind_vel[:] = _per_frame(effects.wind.velocity, F, (3,), f"{effects.wind.path} velocity") * u
         wind_turb[:] = _per_frame(effects.wind.turbulence, F, (), f"{effects.wind.path} turbulence")
     kinds, prm, tri_range, mesh_pts, mesh_tris = pack_colliders(effects.colliders, F, u, margin)
+    col_bvh, bvh_tris, bvh_node, bvh_box = pack_mesh_bvh(kinds, tri_range, mesh_pts, mesh_tris)
+    mesh_stack = np.zeros((thread_rows(), DEPTH), np.int64)
     density_area = material.density * np.pi * (material.radius * u) ** 2
     evals = np.zeros((S, ks.NUM_E), np.int64)
     max_pen = np.zeros(S, np.float64)
@@ -347,6 +396,11 @@ def _simulate(rest_points, counts, root_points, root_frames, fps, material, effe
         tri_range,
         mesh_pts,
         mesh_tris,
+        col_bvh,
+        bvh_tris,
+        bvh_node,
+        bvh_box,
+        mesh_stack,
         out_points,
         out_vel,
         evals,
@@ -359,6 +413,8 @@ def _simulate(rest_points, counts, root_points, root_frames, fps, material, effe
         "wind": int(evals[:, ks.E_WIND].sum()),
         "collider_queries": int(evals[:, ks.E_COLLIDE].sum()),
     }
+    stats["stretch_newton_steps"] = int(evals[:, ks.E_NEWTON].sum())
+    stats["length_fallbacks"] = int(evals[:, ks.E_FTL].sum())
     stats["vertex_iterations"] = int(P) * max(F - 1, 0) * n_sub * int(ip[ks.I_ITER])
     stats["max_penetration"] = float(max_pen.max()) if S else 0.0
     return SimResult(out_points, out_vel, plan, timings, stats)

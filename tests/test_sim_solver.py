@@ -487,12 +487,17 @@ def test_strand_rest_twin():
 
 def test_chain_rows_and_solve_twins():
     rng = np.random.default_rng(3)
-    for strand in hard_strands():
+    # the hard cases, and a 32-point strand with a clamped root (fixed first two points), whose
+    # block-banded bending system has every coupling block
+    long = line(32, 8.0, (0.2, -0.1, -1)) + rng.normal(scale=0.05, size=(32, 3))
+    for case, strand in enumerate([*hard_strands(), long]):
         n = len(strand)
         rl, mass, ploc, frame0 = twin_strand_rest(strand * U, 2e-5)
         x = strand * U + rng.normal(scale=2e-3, size=strand.shape)
         w = 1.0 / mass
         w[0] = 0.0
+        if case == len(hard_strands()):
+            w[1] = 0.0
         abend = np.where(np.arange(n) >= 1, 3e4, -1.0)
         abend[-1] = -1.0
         lam = rng.normal(scale=1e-4, size=3 * (n - 1))
@@ -507,11 +512,27 @@ def test_chain_rows_and_solve_twins():
             dense = np.zeros(3 * n + 6)
             dense[3 * (k - 1) + 3 : 3 * (k - 1) + 12] = J[r]
             np.testing.assert_allclose(dense[3:-3], Jd[r], atol=1e-12)
-        for family, args in ((0, (n - 1, 1, 0, 0, 2, 0.0)), (1, (n - 2, 2, 1, 1, 5, ks.MAX_TURN))):
+        for family in (0, 1):
             x_k, lam_k = x.copy(), lam.copy()
-            scratch = (np.zeros((N, ks.BAND + 1)), np.zeros(N), np.zeros((n, 3)), np.zeros((N, 9)))
-            scratch += (np.zeros(N, np.int64), np.zeros(N, np.int64))
-            ks.band_solve(x_k, w, n, rl, J, C, at.copy(), lam_k, *scratch, *args)
+            band, rhs = np.zeros((N, ks.BLK)), np.zeros(N)
+            if family == 0:
+                ks.stretch_solve(x_k, w, n, J, C, at.copy(), lam_k, band, rhs)
+            else:
+                ks.bend_solve(
+                    x_k,
+                    w,
+                    n,
+                    rl,
+                    J,
+                    C,
+                    at.copy(),
+                    lam_k,
+                    band,
+                    rhs,
+                    np.zeros((n, 3)),
+                    np.zeros((N, 9)),
+                    ks.MAX_TURN,
+                )
             x_t, lam_t = twin_chain_solve(x, w, Jd, Cd, atd, lam, rl, family)
             np.testing.assert_allclose(x_k, x_t, rtol=1e-9, atol=1e-12)
             np.testing.assert_allclose(lam_k, lam_t, rtol=1e-7, atol=1e-12)

@@ -15,11 +15,11 @@ it when it writes the output frames. One substep (``dt`` seconds, fixed in time)
    by the root frame;
 3. ``iterations`` times: all of the strand's stretch and bending constraints solved together, one
    XPBD Gauss-Newton step on the whole chain: the system (J W J^T + alpha~) dlambda = -C - alpha~ lambda
-   is banded for a chain (rows of segment k touch points k - 1 .. k + 1; half-bandwidth 8), so a banded
-   Cholesky solves it exactly in O(n) (the tridiagonal Thomas algorithm of the stretch rows alone,
-   extended by the bending rows). Stiffness then does not depend on the iteration count: one iteration
-   is already the linearized implicit step, more only remove the linearization error. Then collision
-   projection (margin = strand radius);
+   is banded for a chain (rows of segment k touch points k - 1 .. k + 1), so a banded Cholesky solves
+   it exactly in O(n): the bending rows by a 2x2 block Cholesky of block half-bandwidth 2, then the
+   stretch rows (tridiagonal) by Newton steps. Stiffness then does not depend on the iteration count:
+   one iteration is already the linearized implicit step, more only remove the linearization error.
+   Then collision projection (margin = strand radius);
 4. Coulomb friction against each collider's own motion, a last projection, and ``v = (x - x_prev) / dt``.
 
 Bending (a discrete rod without a twist degree of freedom): point i has two rows
@@ -79,7 +79,9 @@ NUM_I = 6
 E_GRAVITY = 0  # point-substeps that added gravity
 E_WIND = 1  # point-substeps that evaluated the wind
 E_COLLIDE = 2  # point-collider distance queries
-NUM_E = 3
+E_NEWTON = 3  # Newton steps of the stretch rows (chain_iteration)
+E_FTL = 4  # iterations that ended in the follow-the-leader length fix
+NUM_E = 5
 
 #: Lengths below this (metres) count as zero when normalizing (every divisor stays a normal float).
 TINY = 1e-15
@@ -270,59 +272,126 @@ def analytic_distance(kind, prm, k, px, py, pz):
     return -dz, sg * m20 / max(s2, TINY), sg * m21 / max(s2, TINY), sg * m22 / max(s2, TINY), 0.0
 
 
+@njit(cache=True, nogil=True, inline="always")
+def mesh_candidate(mesh_pts, mesh_tris, t, f0, f1, s, px, py, pz, state):
+    """Triangle t (vertices blended between frames f0 and f1 at s) against the closest so far, ``state``
+    = (d2, align, triangle, wa, wb, wc, nx, ny, nz, sign): the new state. A triangle farther than the
+    best (beyond 1e-9 relative) is skipped; among ties the larger |cos| between p - c and the face normal
+    wins (a pseudo-normal for edges and vertices), then the lower triangle index (so the result does not
+    depend on the order the triangles are visited in)."""
+    best, best_align, bt = state[0], state[1], state[2]
+    r = 1.0 - s
+    ia, ib, ic = mesh_tris[t, 0], mesh_tris[t, 1], mesh_tris[t, 2]
+    ax = r * mesh_pts[f0, ia, 0] + s * mesh_pts[f1, ia, 0]
+    ay = r * mesh_pts[f0, ia, 1] + s * mesh_pts[f1, ia, 1]
+    az = r * mesh_pts[f0, ia, 2] + s * mesh_pts[f1, ia, 2]
+    bx = r * mesh_pts[f0, ib, 0] + s * mesh_pts[f1, ib, 0]
+    by = r * mesh_pts[f0, ib, 1] + s * mesh_pts[f1, ib, 1]
+    bz = r * mesh_pts[f0, ib, 2] + s * mesh_pts[f1, ib, 2]
+    cx = r * mesh_pts[f0, ic, 0] + s * mesh_pts[f1, ic, 0]
+    cy = r * mesh_pts[f0, ic, 1] + s * mesh_pts[f1, ic, 1]
+    cz = r * mesh_pts[f0, ic, 2] + s * mesh_pts[f1, ic, 2]
+    wa, wb, wc = closest_on_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz)
+    qx = px - (wa * ax + wb * bx + wc * cx)
+    qy = py - (wa * ay + wb * by + wc * cy)
+    qz = pz - (wa * az + wb * bz + wc * cz)
+    d2 = qx * qx + qy * qy + qz * qz
+    if d2 > best * (1.0 + 1e-9) + 1e-30:
+        return state
+    # face normal (counter-clockwise winding is outward)
+    fx = (by - ay) * (cz - az) - (bz - az) * (cy - ay)
+    fy = (bz - az) * (cx - ax) - (bx - ax) * (cz - az)
+    fz = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+    fx, fy, fz, _ = unit_or(fx, fy, fz, 0.0, 0.0, 0.0)
+    q = math.sqrt(d2)
+    align = abs(qx * fx + qy * fy + qz * fz) / q if q > TINY else 1.0
+    if d2 < best * (1.0 - 1e-9) - 1e-30 or align > best_align or (align == best_align and t < bt):
+        if q > TINY:
+            sg = 1.0 if qx * fx + qy * fy + qz * fz >= 0.0 else -1.0
+            return (d2, align, t, wa, wb, wc, sg * qx / q, sg * qy / q, sg * qz / q, sg)
+        return (d2, align, t, wa, wb, wc, fx, fy, fz, 1.0)
+    return state
+
+
+@njit(cache=True, nogil=True, inline="always")
+def mesh_result(state):
+    """(d, nx, ny, nz, triangle, wa, wb, wc) of a closest-triangle state; no triangle: far (1e300)."""
+    if state[2] < 0:
+        return 1e300, 0.0, 0.0, 1.0, -1, 1.0, 0.0, 0.0
+    d = state[9] * math.sqrt(state[0])
+    return d, state[6], state[7], state[8], state[2], state[3], state[4], state[5]
+
+
 @njit(cache=True, nogil=True)
 def mesh_distance(mesh_pts, mesh_tris, t0, t1, f0, f1, s, px, py, pz):
     """Signed distance of p to the mesh triangles t0:t1 (vertices blended between frames f0 and f1 at s)
     and the outward normal; the sign is the side of the closest triangle's plane, the closest triangle
-    chosen among ties by the largest |cos| between p - c and its normal (a pseudo-normal for edges and
-    vertices). Returns (d, nx, ny, nz, triangle, wa, wb, wc). O(triangles) per query."""
-    best = 1e300
-    best_align = -1.0
-    bt = -1
-    bwa, bwb, bwc = 1.0, 0.0, 0.0
-    bnx, bny, bnz = 0.0, 0.0, 1.0
-    best_sign = 1.0
-    r = 1.0 - s
+    chosen among ties by :func:`mesh_candidate`'s rule. Returns (d, nx, ny, nz, triangle, wa, wb, wc).
+    O(triangles) per query: the reference of :func:`mesh_bvh_distance`, and the query of small meshes."""
+    state = (1e300, -1.0, -1, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0)
     for t in range(t0, t1):
-        ia, ib, ic = mesh_tris[t, 0], mesh_tris[t, 1], mesh_tris[t, 2]
-        ax = r * mesh_pts[f0, ia, 0] + s * mesh_pts[f1, ia, 0]
-        ay = r * mesh_pts[f0, ia, 1] + s * mesh_pts[f1, ia, 1]
-        az = r * mesh_pts[f0, ia, 2] + s * mesh_pts[f1, ia, 2]
-        bx = r * mesh_pts[f0, ib, 0] + s * mesh_pts[f1, ib, 0]
-        by = r * mesh_pts[f0, ib, 1] + s * mesh_pts[f1, ib, 1]
-        bz = r * mesh_pts[f0, ib, 2] + s * mesh_pts[f1, ib, 2]
-        cx = r * mesh_pts[f0, ic, 0] + s * mesh_pts[f1, ic, 0]
-        cy = r * mesh_pts[f0, ic, 1] + s * mesh_pts[f1, ic, 1]
-        cz = r * mesh_pts[f0, ic, 2] + s * mesh_pts[f1, ic, 2]
-        wa, wb, wc = closest_on_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz)
-        qx = px - (wa * ax + wb * bx + wc * cx)
-        qy = py - (wa * ay + wb * by + wc * cy)
-        qz = pz - (wa * az + wb * bz + wc * cz)
-        d2 = qx * qx + qy * qy + qz * qz
-        if d2 > best * (1.0 + 1e-9) + 1e-30:
-            continue
-        # face normal (counter-clockwise winding is outward)
-        fx = (by - ay) * (cz - az) - (bz - az) * (cy - ay)
-        fy = (bz - az) * (cx - ax) - (bx - ax) * (cz - az)
-        fz = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
-        fx, fy, fz, _ = unit_or(fx, fy, fz, 0.0, 0.0, 0.0)
-        q = math.sqrt(d2)
-        align = abs(qx * fx + qy * fy + qz * fz) / q if q > TINY else 1.0
-        if d2 < best * (1.0 - 1e-9) - 1e-30 or align > best_align:
-            best = d2
-            best_align = align
-            bt = t
-            bwa, bwb, bwc = wa, wb, wc
-            if q > TINY:
-                sg = 1.0 if qx * fx + qy * fy + qz * fz >= 0.0 else -1.0
-                bnx, bny, bnz = sg * qx / q, sg * qy / q, sg * qz / q
-                best_sign = sg
-            else:
-                bnx, bny, bnz = fx, fy, fz
-                best_sign = 1.0
-    if bt < 0:
-        return 1e300, 0.0, 0.0, 1.0, -1, 1.0, 0.0, 0.0
-    return best_sign * math.sqrt(best), bnx, bny, bnz, bt, bwa, bwb, bwc
+        state = mesh_candidate(mesh_pts, mesh_tris, t, f0, f1, s, px, py, pz, state)
+    return mesh_result(state)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def box_d2(bvh_box, i, n, px, py, pz):
+    """Squared distance of p to node n's box of interval i (0 inside)."""
+    dx = max(bvh_box[i, n, 0] - px, 0.0, px - bvh_box[i, n, 3])
+    dy = max(bvh_box[i, n, 1] - py, 0.0, py - bvh_box[i, n, 4])
+    dz = max(bvh_box[i, n, 2] - pz, 0.0, pz - bvh_box[i, n, 5])
+    return dx * dx + dy * dy + dz * dz
+
+
+@njit(cache=True, nogil=True)
+def mesh_bvh_distance(
+    mesh_pts, mesh_tris, bvh_tris, bvh_node, bvh_box, root, f0, f1, s, px, py, pz, stack, worker
+):
+    """:func:`mesh_distance` over the triangles of the tree rooted at node ``root``
+    (:mod:`hairtool.kernels.sim_mesh`; ``bvh_box[f0]`` bounds them over frames f0 .. f1 = f0 + 1): the
+    same closest triangle, sign and normal (ties broken by the same rule, which does not depend on the
+    visiting order). Depth first, the nearer child first, a node skipped when its box is farther than
+    the best triangle so far (with the tie tolerance): O(log T) boxes and a few triangles per query,
+    wherever p lies (near the surface, deep inside, far outside, an open mesh alike). ``stack``
+    (workers, DEPTH) int64: ``stack[worker]`` is this thread's scratch."""
+    state = (1e300, -1.0, -1, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0)
+    sp = 0
+    n = root
+    while n >= 0:
+        cnt = bvh_node[n, 2]
+        nxt = -1
+        if cnt > 0:
+            # leaf: its triangles
+            first = bvh_node[n, 1]
+            for j in range(first, first + cnt):
+                state = mesh_candidate(mesh_pts, mesh_tris, bvh_tris[j], f0, f1, s, px, py, pz, state)
+        else:
+            # internal: the children whose boxes may hold a triangle as close as the best, nearer first
+            lim = state[0] * (1.0 + 1e-9) + 1e-30
+            lc = n + 1
+            rc = bvh_node[n, 0]
+            dl = box_d2(bvh_box, f0, lc, px, py, pz)
+            dr = box_d2(bvh_box, f0, rc, px, py, pz)
+            if dl <= lim and dr <= lim:
+                if dl <= dr:
+                    stack[worker, sp] = rc
+                    nxt = lc
+                else:
+                    stack[worker, sp] = lc
+                    nxt = rc
+                sp += 1
+            elif dl <= lim:
+                nxt = lc
+            elif dr <= lim:
+                nxt = rc
+        # nothing below: the deferred nodes still within reach of the best
+        while nxt < 0 and sp > 0:
+            sp -= 1
+            c = stack[worker, sp]
+            if box_d2(bvh_box, f0, c, px, py, pz) <= state[0] * (1.0 + 1e-9) + 1e-30:
+                nxt = c
+        n = nxt
+    return mesh_result(state)
 
 
 @njit(cache=True, nogil=True)
@@ -369,8 +438,29 @@ def capsule_distance(prm, k, px, py, pz):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def contact_distance(kind, k, cur, mesh_pts, mesh_tris, col_tris, f0, f1, s, px, py, pz):
-    """(d, nx, ny, nz, aux, tri, wa, wb, wc) of collider k at the current substep."""
+def contact_distance(
+    kind,
+    k,
+    cur,
+    mesh_pts,
+    mesh_tris,
+    col_tris,
+    col_bvh,
+    bvh_tris,
+    bvh_node,
+    bvh_box,
+    stack,
+    worker,
+    f0,
+    f1,
+    s,
+    px,
+    py,
+    pz,
+):
+    """(d, nx, ny, nz, aux, tri, wa, wb, wc) of collider k at the current substep (f0 = f1 - 1). A mesh
+    collider with a tree (``col_bvh[k]`` its root node, :mod:`hairtool.kernels.sim_mesh`) is searched
+    through it, one without (-1: a few triangles) triangle by triangle; both give the same result."""
     if kind == SPHERE:
         d, nx, ny, nz = sphere_distance(cur, k, px, py, pz)
         return d, nx, ny, nz, 0.0, -1, 1.0, 0.0, 0.0
@@ -382,9 +472,27 @@ def contact_distance(kind, k, cur, mesh_pts, mesh_tris, col_tris, f0, f1, s, px,
         if bx * bx + by * by + bz * bz > cur[k, 3] * cur[k, 3]:
             # outside the bounding sphere (its radius already holds the margin): far
             return 1e300, 0.0, 0.0, 1.0, 0.0, -1, 1.0, 0.0, 0.0
-        d, nx, ny, nz, t, wa, wb, wc = mesh_distance(
-            mesh_pts, mesh_tris, col_tris[k, 0], col_tris[k, 1], f0, f1, s, px, py, pz
-        )
+        if col_bvh[k] >= 0:
+            d, nx, ny, nz, t, wa, wb, wc = mesh_bvh_distance(
+                mesh_pts,
+                mesh_tris,
+                bvh_tris,
+                bvh_node,
+                bvh_box,
+                col_bvh[k],
+                f0,
+                f1,
+                s,
+                px,
+                py,
+                pz,
+                stack,
+                worker,
+            )
+        else:
+            d, nx, ny, nz, t, wa, wb, wc = mesh_distance(
+                mesh_pts, mesh_tris, col_tris[k, 0], col_tris[k, 1], f0, f1, s, px, py, pz
+            )
         return d, nx, ny, nz, 0.0, t, wa, wb, wc
     d, nx, ny, nz, aux = analytic_distance(kind, cur, k, px, py, pz)
     return d, nx, ny, nz, aux, -1, 1.0, 0.0, 0.0
@@ -527,9 +635,9 @@ def strand_rest(rest, a, n, density_area, out_len, out_mass, out_ploc, out_frame
         tx, ty, tz = ux, uy, uz
 
 
-#: Scalar half-bandwidth of the chain's constraint system: rows 3k .. 3k + 2 (segment k's stretch and
-#: point k's two bending rows) touch points k - 1 .. k + 1, so rows of groups more than 2 apart share none.
-BAND = 8
+#: Floats per group of two bending rows in the block-banded factor of :func:`bend_solve` (the
+#: diagonal block's 3, and the 2x2 couplings to the next two groups); :func:`stretch_solve` uses 2.
+BLK = 11
 
 #: fastmath flags that keep IEEE semantics for NaN/inf and comparisons (no 'nnan', 'ninf', 'afn').
 FASTMATH = {"contract", "arcp", "nsz"}
@@ -605,10 +713,12 @@ def chain_rows(x, w, n, rest_len, ploc, alpha_s_t, abend_t, lam, t0x, t0y, t0z, 
 
 
 @njit(cache=True, nogil=True)
-def stretch_rows(x, w, n, rest_len, alpha_s_t, t0x, t0y, t0z, J, C, at):
+def stretch_rows(x, w, n, rest_len, alpha_s_t, t0x, t0y, t0z, J, C, at, lam):
     """Only the stretch rows of :func:`chain_rows` (rows 3k), the same values: after the bending solve
-    the bending rows are not needed again in the iteration."""
+    the bending rows are not needed again in the iteration. Returns the rows' largest XPBD residual
+    |C + alpha~ lambda| relative to the segment (the Newton steps' stopping test)."""
     px, py, pz = t0x, t0y, t0z
+    worst = 0.0
     for k in range(n - 1):
         r = 3 * k
         t1x, t1y, t1z, l1 = unit_or(
@@ -616,121 +726,214 @@ def stretch_rows(x, w, n, rest_len, alpha_s_t, t0x, t0y, t0z, J, C, at):
         )
         J[r, 3], J[r, 4], J[r, 5] = -t1x, -t1y, -t1z
         J[r, 6], J[r, 7], J[r, 8] = t1x, t1y, t1z
-        C[r] = l1 - rest_len[k]
-        at[r] = alpha_s_t if w[k] + w[k + 1] > 0.0 else -1.0
+        c = l1 - rest_len[k]
+        C[r] = c
+        if w[k] + w[k + 1] > 0.0:
+            at[r] = alpha_s_t
+            e = abs(c + alpha_s_t * lam[r]) / max(rest_len[k], TINY)
+            if e > worst:
+                worst = e
+        else:
+            at[r] = -1.0
         px, py, pz = t1x, t1y, t1z
+    return worst
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _pivot(sq, d0):
+    if not (sq > 1e-12 * d0):
+        sq = 1e-12 * d0 if d0 > 0.0 else 1.0
+    return 1.0 / math.sqrt(sq)
 
 
 @njit(cache=True, nogil=True, fastmath=FASTMATH)
-def band_solve(
-    x, w, n, rest_len, J, C, at, lam, band, rhs, dx, wj, ridx, grp, ng, rpg, off, g0, bw, max_turn
-):
-    """One XPBD iteration over a family of the chain's rows, all at once: rows ``3 k + off + a``
-    (a < rpg) of the groups k = g0 .. g0 + ng - 1 (stretch: rpg 1, off 0, g0 0; bending: rpg 2, off 1,
-    g0 1; rpg is 1 or 2). Their system (J W J^T + alpha~) dlambda = -C - alpha~ lambda is banded (a row
-    of group k touches points k - 1 .. k + 1; half-bandwidth ``bw``: 2 for stretch, 5 for bending) and
-    solved by Cholesky in band storage (band[q, d] = A[q, q + d]); then lambda += dlambda, x += W J^T dlambda,
-    the step scaled so no segment turns by more than ``max_turn`` (a trust region for the bending rows;
-    0: none, for the stretch rows, whose linearized step is a projection). Absent rows (at < 0)
-    and rows whose points are all fixed are identity rows with a zero right-hand side; a pivot that
-    rounding makes non-positive is floored at 1e-12 of its diagonal (a singular configuration stays
-    finite)."""
-    M = ng * rpg
-    # rpg is 1 or 2: group and row within it by shift and mask (integer division is slow)
-    sh = 1 if rpg == 2 else 0
-    mask = rpg - 1
-    # each row's index, group and weighted gradient W J (zero for an absent row or a fixed point)
-    for q in range(M):
-        kq = g0 + (q >> sh)
-        r = 3 * kq + off + (q & mask)
-        ridx[q] = r
-        grp[q] = kq
-        act = at[r] >= 0.0
-        for slot in range(3):
-            v = kq - 1 + slot
-            wv = w[v] if (v >= 0 and act) else 0.0
-            wj[q, 3 * slot] = wv * J[r, 3 * slot]
-            wj[q, 3 * slot + 1] = wv * J[r, 3 * slot + 1]
-            wj[q, 3 * slot + 2] = wv * J[r, 3 * slot + 2]
-    # assembly: A[q, q2] = sum over the shared points of (W J)_q . J_q2
-    for q in range(M):
-        r = ridx[q]
-        kq = grp[q]
-        for d in range(bw + 1):
-            band[q, d] = 0.0
-        if at[r] < 0.0:
-            band[q, 0] = 1.0
-            rhs[q] = 0.0
-            continue
-        for d in range(min(bw + 1, M - q)):
-            q2 = q + d
-            r2 = ridx[q2]
-            if at[r2] < 0.0:
-                continue
-            shift = grp[q2] - kq
-            acc = 0.0
-            for j in range(3 - shift):
-                s1 = 3 * (j + shift)
-                s2 = 3 * j
-                acc += wj[q, s1] * J[r2, s2] + wj[q, s1 + 1] * J[r2, s2 + 1] + wj[q, s1 + 2] * J[r2, s2 + 2]
-            band[q, d] = acc
-        if not (band[q, 0] > 1e-300):
-            # every point of the row is fixed: nothing to solve
-            for d in range(bw + 1):
-                band[q, d] = 0.0
-            band[q, 0] = 1.0
-            rhs[q] = 0.0
-            at[r] = -1.0
-            continue
-        band[q, 0] += at[r]
-        rhs[q] = -C[r] - at[r] * lam[r]
-    # banded Cholesky A = U^T U; band[j, 0] keeps 1 / U_jj
-    for j in range(M):
-        d0 = band[j, 0]
-        sq = d0
-        for k in range(max(0, j - bw), j):
-            u = band[k, j - k]
-            sq -= u * u
-        if not (sq > 1e-12 * d0):
-            sq = 1e-12 * d0 if d0 > 0.0 else 1.0
-        inv = 1.0 / math.sqrt(sq)
-        band[j, 0] = inv
-        for i in range(j + 1, min(M, j + bw + 1)):
-            t = band[j, i - j]
-            for k in range(max(0, i - bw), j):
-                t -= band[k, j - k] * band[k, i - k]
-            band[j, i - j] = t * inv
-    # U^T y = rhs, U z = y
-    for j in range(M):
-        t = rhs[j]
-        for k in range(max(0, j - bw), j):
-            t -= band[k, j - k] * rhs[k]
-        rhs[j] = t * band[j, 0]
-    for j in range(M - 1, -1, -1):
-        t = rhs[j]
-        for i in range(j + 1, min(M, j + bw + 1)):
-            t -= band[j, i - j] * rhs[i]
-        rhs[j] = t * band[j, 0]
+def bend_solve(x, w, n, rest_len, J, C, at, lam, blk, rhs, dx, wj, max_turn):
+    """One XPBD iteration over all of the chain's bending rows at once: rows r = 3 k + 1 + a (a = 0, 1)
+    of the points k = 1 .. n - 2, in groups g = k - 1 of two. Their system (J W J^T + alpha~) dlambda =
+    -C - alpha~ lambda is block banded (a row of point k touches points k - 1 .. k + 1, so groups more
+    than 2 apart share no point) and solved by a 2x2 block Cholesky, unrolled: blk[g] (G, BLK) holds
+    the diagonal block D (00, 01, 11), the coupling E to group g + 1 and F to group g + 2 (00, 01, 10,
+    11), as assembled, then as factored (D: 1 / u00, u01, 1 / u11; E, F: the U blocks). Then lambda
+    += dlambda, x += W J^T dlambda, the step scaled so no segment turns by more than ``max_turn`` (a
+    trust region: a linearized step of a large rotation lengthens the segments and overshoots).
+    Absent rows (at < 0) and rows whose points are all fixed are identity rows with a zero
+    right-hand side; a pivot that rounding makes non-positive is floored at 1e-12 of its diagonal (a
+    singular configuration stays finite)."""
+    G = n - 2
+    for g in range(G):
+        k = g + 1
+        w0, w1, w2 = w[k - 1], w[k], w[k + 1]
+        for a in range(2):
+            q = 2 * g + a
+            r = 3 * k + 1 + a
+            wj[q, 0], wj[q, 1], wj[q, 2] = w0 * J[r, 0], w0 * J[r, 1], w0 * J[r, 2]
+            wj[q, 3], wj[q, 4], wj[q, 5] = w1 * J[r, 3], w1 * J[r, 4], w1 * J[r, 5]
+            wj[q, 6], wj[q, 7], wj[q, 8] = w2 * J[r, 6], w2 * J[r, 7], w2 * J[r, 8]
+    for g in range(G):
+        k = g + 1
+        q0 = 2 * g
+        q1 = q0 + 1
+        r0 = 3 * k + 1
+        r1 = r0 + 1
+        # D
+        blk[g, 0] = (
+            wj[q0, 0] * J[r0, 0]
+            + wj[q0, 1] * J[r0, 1]
+            + wj[q0, 2] * J[r0, 2]
+            + wj[q0, 3] * J[r0, 3]
+            + wj[q0, 4] * J[r0, 4]
+            + wj[q0, 5] * J[r0, 5]
+            + wj[q0, 6] * J[r0, 6]
+            + wj[q0, 7] * J[r0, 7]
+            + wj[q0, 8] * J[r0, 8]
+        )
+        blk[g, 1] = (
+            wj[q0, 0] * J[r1, 0]
+            + wj[q0, 1] * J[r1, 1]
+            + wj[q0, 2] * J[r1, 2]
+            + wj[q0, 3] * J[r1, 3]
+            + wj[q0, 4] * J[r1, 4]
+            + wj[q0, 5] * J[r1, 5]
+            + wj[q0, 6] * J[r1, 6]
+            + wj[q0, 7] * J[r1, 7]
+            + wj[q0, 8] * J[r1, 8]
+        )
+        blk[g, 2] = (
+            wj[q1, 0] * J[r1, 0]
+            + wj[q1, 1] * J[r1, 1]
+            + wj[q1, 2] * J[r1, 2]
+            + wj[q1, 3] * J[r1, 3]
+            + wj[q1, 4] * J[r1, 4]
+            + wj[q1, 5] * J[r1, 5]
+            + wj[q1, 6] * J[r1, 6]
+            + wj[q1, 7] * J[r1, 7]
+            + wj[q1, 8] * J[r1, 8]
+        )
+        # E: rows of g against rows of g + 1 (shared points k, k + 1)
+        if g + 1 < G:
+            s0 = r0 + 3
+            s1 = s0 + 1
+            for a in range(2):
+                q = q0 + a
+                blk[g, 3 + 2 * a] = (
+                    wj[q, 3] * J[s0, 0]
+                    + wj[q, 4] * J[s0, 1]
+                    + wj[q, 5] * J[s0, 2]
+                    + wj[q, 6] * J[s0, 3]
+                    + wj[q, 7] * J[s0, 4]
+                    + wj[q, 8] * J[s0, 5]
+                )
+                blk[g, 4 + 2 * a] = (
+                    wj[q, 3] * J[s1, 0]
+                    + wj[q, 4] * J[s1, 1]
+                    + wj[q, 5] * J[s1, 2]
+                    + wj[q, 6] * J[s1, 3]
+                    + wj[q, 7] * J[s1, 4]
+                    + wj[q, 8] * J[s1, 5]
+                )
+        else:
+            blk[g, 3], blk[g, 4], blk[g, 5], blk[g, 6] = 0.0, 0.0, 0.0, 0.0
+        # F: rows of g against rows of g + 2 (shared point k + 1)
+        if g + 2 < G:
+            s0 = r0 + 6
+            s1 = s0 + 1
+            for a in range(2):
+                q = q0 + a
+                blk[g, 7 + 2 * a] = wj[q, 6] * J[s0, 0] + wj[q, 7] * J[s0, 1] + wj[q, 8] * J[s0, 2]
+                blk[g, 8 + 2 * a] = wj[q, 6] * J[s1, 0] + wj[q, 7] * J[s1, 1] + wj[q, 8] * J[s1, 2]
+        else:
+            blk[g, 7], blk[g, 8], blk[g, 9], blk[g, 10] = 0.0, 0.0, 0.0, 0.0
+        # absent rows and rows of fixed points: identity rows, zero right-hand side
+        for a in range(2):
+            r = r0 + a
+            di = 2 * a  # blk index of the row's diagonal: 0 or 2
+            if at[r] < 0.0 or not (blk[g, di] > 1e-300):
+                if at[r] >= 0.0:
+                    at[r] = -1.0
+                blk[g, di] = 1.0
+                blk[g, 1] = 0.0
+                blk[g, 3 + 2 * a], blk[g, 4 + 2 * a] = 0.0, 0.0
+                blk[g, 7 + 2 * a], blk[g, 8 + 2 * a] = 0.0, 0.0
+                rhs[q0 + a] = 0.0
+            else:
+                blk[g, di] += at[r]
+                rhs[q0 + a] = -C[r] - at[r] * lam[r]
+    # block Cholesky A = U^T U (block half-bandwidth 2), in place; forward substitution alongside
+    for g in range(G):
+        s00, s01, s11 = blk[g, 0], blk[g, 1], blk[g, 2]
+        d00, d11 = s00, s11
+        m00, m01, m10, m11 = blk[g, 3], blk[g, 4], blk[g, 5], blk[g, 6]
+        y0, y1 = rhs[2 * g], rhs[2 * g + 1]
+        if g >= 1:
+            # E' of g - 1 (U_{g-1,g}) and F' of g - 1 (U_{g-1,g+1})
+            a00, a01, a10, a11 = blk[g - 1, 3], blk[g - 1, 4], blk[g - 1, 5], blk[g - 1, 6]
+            s00 -= a00 * a00 + a10 * a10
+            s01 -= a00 * a01 + a10 * a11
+            s11 -= a01 * a01 + a11 * a11
+            b00, b01, b10, b11 = blk[g - 1, 7], blk[g - 1, 8], blk[g - 1, 9], blk[g - 1, 10]
+            m00 -= a00 * b00 + a10 * b10
+            m01 -= a00 * b01 + a10 * b11
+            m10 -= a01 * b00 + a11 * b10
+            m11 -= a01 * b01 + a11 * b11
+            z0, z1 = rhs[2 * g - 2], rhs[2 * g - 1]
+            y0 -= a00 * z0 + a10 * z1
+            y1 -= a01 * z0 + a11 * z1
+        if g >= 2:
+            c00, c01, c10, c11 = blk[g - 2, 7], blk[g - 2, 8], blk[g - 2, 9], blk[g - 2, 10]
+            s00 -= c00 * c00 + c10 * c10
+            s01 -= c00 * c01 + c10 * c11
+            s11 -= c01 * c01 + c11 * c11
+            z0, z1 = rhs[2 * g - 4], rhs[2 * g - 3]
+            y0 -= c00 * z0 + c10 * z1
+            y1 -= c01 * z0 + c11 * z1
+        i00 = _pivot(s00, d00)
+        u01 = s01 * i00
+        i11 = _pivot(s11 - u01 * u01, d11)
+        blk[g, 0], blk[g, 1], blk[g, 2] = i00, u01, i11
+        # U_{g,g+1} = U_gg^-T M, U_{g,g+2} = U_gg^-T F
+        e00 = m00 * i00
+        e01 = m01 * i00
+        blk[g, 3], blk[g, 4] = e00, e01
+        blk[g, 5], blk[g, 6] = (m10 - u01 * e00) * i11, (m11 - u01 * e01) * i11
+        f00 = blk[g, 7] * i00
+        f01 = blk[g, 8] * i00
+        blk[g, 7], blk[g, 8] = f00, f01
+        blk[g, 9], blk[g, 10] = (blk[g, 9] - u01 * f00) * i11, (blk[g, 10] - u01 * f01) * i11
+        y0 *= i00
+        rhs[2 * g] = y0
+        rhs[2 * g + 1] = (y1 - u01 * y0) * i11
+    # back substitution U z = y
+    for g in range(G - 1, -1, -1):
+        y0, y1 = rhs[2 * g], rhs[2 * g + 1]
+        if g + 1 < G:
+            z0, z1 = rhs[2 * g + 2], rhs[2 * g + 3]
+            y0 -= blk[g, 3] * z0 + blk[g, 4] * z1
+            y1 -= blk[g, 5] * z0 + blk[g, 6] * z1
+        if g + 2 < G:
+            z0, z1 = rhs[2 * g + 4], rhs[2 * g + 5]
+            y0 -= blk[g, 7] * z0 + blk[g, 8] * z1
+            y1 -= blk[g, 9] * z0 + blk[g, 10] * z1
+        z1 = y1 * blk[g, 2]
+        rhs[2 * g + 1] = z1
+        rhs[2 * g] = (y0 - blk[g, 1] * z1) * blk[g, 0]
     # dx = W J^T dlambda
     for v in range(n):
         dx[v, 0] = 0.0
         dx[v, 1] = 0.0
         dx[v, 2] = 0.0
-    for q in range(M):
-        r = ridx[q]
-        if at[r] < 0.0:
-            continue
-        dl = rhs[q]
-        kq = grp[q]
-        for slot in range(3):
-            v = kq - 1 + slot
-            if v < 0:
-                continue
-            dx[v, 0] += dl * wj[q, 3 * slot]
-            dx[v, 1] += dl * wj[q, 3 * slot + 1]
-            dx[v, 2] += dl * wj[q, 3 * slot + 2]
-    # trust region: no segment turns by more than MAX_TURN radians in one iteration (a linearized step
-    # of a large rotation lengthens the segments and overshoots); the step is scaled as a whole
+    for g in range(G):
+        for a in range(2):
+            q = 2 * g + a
+            dl = rhs[q]
+            dx[g, 0] += dl * wj[q, 0]
+            dx[g, 1] += dl * wj[q, 1]
+            dx[g, 2] += dl * wj[q, 2]
+            dx[g + 1, 0] += dl * wj[q, 3]
+            dx[g + 1, 1] += dl * wj[q, 4]
+            dx[g + 1, 2] += dl * wj[q, 5]
+            dx[g + 2, 0] += dl * wj[q, 6]
+            dx[g + 2, 1] += dl * wj[q, 7]
+            dx[g + 2, 2] += dl * wj[q, 8]
     scale = 1.0
     for k in range(n - 1):
         ddx = dx[k + 1, 0] - dx[k, 0]
@@ -740,14 +943,77 @@ def band_solve(
         lim = max_turn * rest_len[k]
         if move * scale > lim and lim > 0.0:
             scale = lim / move
-    for q in range(M):
-        r = ridx[q]
-        if at[r] >= 0.0:
-            lam[r] += scale * rhs[q]
+    for g in range(G):
+        for a in range(2):
+            r = 3 * (g + 1) + 1 + a
+            if at[r] >= 0.0:
+                lam[r] += scale * rhs[2 * g + a]
     for v in range(n):
         x[v, 0] += scale * dx[v, 0]
         x[v, 1] += scale * dx[v, 1]
         x[v, 2] += scale * dx[v, 2]
+
+
+@njit(cache=True, nogil=True, fastmath=FASTMATH)
+def stretch_solve(x, w, n, J, C, at, lam, band, rhs):
+    """One XPBD Newton step over all of the chain's stretch rows r = 3 k (segments k = 0 .. n - 2) at
+    once, from their rows as :func:`stretch_rows` left them (J[r, 6:9] = the unit direction t_k). The
+    system is tridiagonal (segments k and k + 1 share point k + 1): A_kk = (w_k + w_k+1) |t_k|^2 +
+    alpha~, A_k,k+1 = -w_k+1 t_k . t_k+1; Cholesky in band[:, 0] (1 / U_kk) and band[:, 1] (U_k,k+1).
+    Absent rows and rows of two fixed points are identity rows, pivots floored as in
+    :func:`bend_solve`. Then lambda += dlambda and x += W J^T dlambda (no trust region: the linearized
+    step of a distance is a projection)."""
+    M = n - 1
+    for k in range(M):
+        r = 3 * k
+        band[k, 1] = 0.0
+        if at[r] < 0.0:
+            band[k, 0] = 1.0
+            rhs[k] = 0.0
+            continue
+        tx, ty, tz = J[r, 6], J[r, 7], J[r, 8]
+        dd = (w[k] + w[k + 1]) * (tx * tx + ty * ty + tz * tz)
+        if not (dd > 1e-300):
+            band[k, 0] = 1.0
+            rhs[k] = 0.0
+            at[r] = -1.0
+            continue
+        band[k, 0] = dd + at[r]
+        rhs[k] = -C[r] - at[r] * lam[r]
+    for k in range(M - 1):
+        r = 3 * k
+        r2 = r + 3
+        if at[r] >= 0.0 and at[r2] >= 0.0:
+            band[k, 1] = -w[k + 1] * (J[r, 6] * J[r2, 6] + J[r, 7] * J[r2, 7] + J[r, 8] * J[r2, 8])
+    # Cholesky and the forward substitution together, then the back substitution
+    prev = 0.0
+    y = 0.0
+    for k in range(M):
+        inv = _pivot(band[k, 0] - prev * prev, band[k, 0])
+        band[k, 0] = inv
+        y = (rhs[k] - prev * y) * inv
+        rhs[k] = y
+        if k < M - 1:
+            prev = band[k, 1] * inv
+            band[k, 1] = prev
+    z = 0.0
+    for k in range(M - 1, -1, -1):
+        z = (rhs[k] - band[k, 1] * z) * band[k, 0]
+        rhs[k] = z
+    for k in range(M):
+        r = 3 * k
+        if at[r] < 0.0:
+            continue
+        dl = rhs[k]
+        lam[r] += dl
+        a = w[k] * dl
+        b = w[k + 1] * dl
+        x[k, 0] -= a * J[r, 6]
+        x[k, 1] -= a * J[r, 7]
+        x[k, 2] -= a * J[r, 8]
+        x[k + 1, 0] += b * J[r, 6]
+        x[k + 1, 1] += b * J[r, 7]
+        x[k + 1, 2] += b * J[r, 8]
 
 
 @njit(cache=True, nogil=True)
@@ -792,38 +1058,26 @@ FTL_TOL = 1e-4
 
 
 @njit(cache=True, nogil=True)
-def stretch_residual(n, rest_len, C, at, lam):
-    """The largest XPBD residual |C + alpha~ lambda| of the stretch rows, relative to the segment."""
-    worst = 0.0
-    for k in range(n - 1):
-        r = 3 * k
-        if at[r] >= 0.0:
-            e = abs(C[r] + at[r] * lam[r]) / max(rest_len[k], TINY)
-            if e > worst:
-                worst = e
-    return worst
-
-
-@njit(cache=True, nogil=True)
 def chain_iteration(
-    x, w, n, rest_len, ploc, alpha_s_t, abend_t, lam, frame, J, C, at, band, rhs, dx, wj, ridx, grp, xs, ls
+    x, w, n, rest_len, ploc, alpha_s_t, abend_t, lam, frame, J, C, at, band, rhs, dx, wj, xs, ls
 ):
-    """One iteration of a chain: its bending rows solved together (banded, half-bandwidth 5), then its
-    stretch rows solved together (half-bandwidth 2) by Newton steps at the new positions until their
-    XPBD residual |C + alpha~ lambda| is below STRETCH_TOL of the segment (at most STRETCH_NEWTON), so
-    every iteration ends on exact lengths (inextensible) or the exact compliant balance. frame (6,):
-    segment 0's tangent and normal carried by the root. Stretch and bending are coupled through this
-    alternation (their rows are nearly orthogonal). Returns the Newton steps taken."""
+    """One iteration of a chain: its bending rows solved together (block banded, :func:`bend_solve`),
+    then its stretch rows solved together (tridiagonal, :func:`stretch_solve`) by Newton steps at the
+    new positions until their XPBD residual |C + alpha~ lambda| is below STRETCH_TOL of the segment
+    (at most STRETCH_NEWTON); a compliant strand then ends on its balance, an inextensible one whose
+    residual is still above FTL_TOL gets its lengths back by follow-the-leader (the Newton steps converge
+    from small moves; from a substep's move of a large fraction of a segment, as at the default 4
+    substeps per 24 fps frame, most iterations end in follow-the-leader: ``stats["length_fallbacks"]``
+    counts them). frame (6,): segment 0's tangent and normal carried by the root. Stretch and bending
+    are coupled through this alternation (their rows are nearly orthogonal). Returns the Newton steps
+    taken, plus 1000 where the follow-the-leader fix ran."""
     t0x, t0y, t0z, n0x, n0y, n0z = frame[0], frame[1], frame[2], frame[3], frame[4], frame[5]
     chain_rows(x, w, n, rest_len, ploc, alpha_s_t, abend_t, lam, t0x, t0y, t0z, n0x, n0y, n0z, J, C, at)
     if n > 2:
-        band_solve(
-            x, w, n, rest_len, J, C, at, lam, band, rhs, dx, wj, ridx, grp, n - 2, 2, 1, 1, 5, MAX_TURN
-        )
+        bend_solve(x, w, n, rest_len, J, C, at, lam, band, rhs, dx, wj, MAX_TURN)
     for _ in range(STRETCH_SWEEPS):
         stretch_sweep(x, w, n, rest_len, lam, alpha_s_t, t0x, t0y, t0z)
-    stretch_rows(x, w, n, rest_len, alpha_s_t, t0x, t0y, t0z, J, C, at)
-    res = stretch_residual(n, rest_len, C, at, lam)
+    res = stretch_rows(x, w, n, rest_len, alpha_s_t, t0x, t0y, t0z, J, C, at, lam)
     steps = 0
     for _ in range(STRETCH_NEWTON):
         if res <= STRETCH_TOL:
@@ -833,18 +1087,16 @@ def chain_iteration(
             xs[v, 0], xs[v, 1], xs[v, 2] = x[v, 0], x[v, 1], x[v, 2]
         for r in range(3 * (n - 1)):
             ls[r] = lam[r]
-        band_solve(x, w, n, rest_len, J, C, at, lam, band, rhs, dx, wj, ridx, grp, n - 1, 1, 0, 0, 2, 0.0)
+        stretch_solve(x, w, n, J, C, at, lam, band, rhs)
         steps += 1
-        stretch_rows(x, w, n, rest_len, alpha_s_t, t0x, t0y, t0z, J, C, at)
-        new = stretch_residual(n, rest_len, C, at, lam)
+        new = stretch_rows(x, w, n, rest_len, alpha_s_t, t0x, t0y, t0z, J, C, at, lam)
         if not (new < res):
             for v in range(n):
                 x[v, 0], x[v, 1], x[v, 2] = xs[v, 0], xs[v, 1], xs[v, 2]
             for r in range(3 * (n - 1)):
                 lam[r] = ls[r]
             stretch_sweep(x, w, n, rest_len, lam, alpha_s_t, t0x, t0y, t0z)
-            stretch_rows(x, w, n, rest_len, alpha_s_t, t0x, t0y, t0z, J, C, at)
-            new = stretch_residual(n, rest_len, C, at, lam)
+            new = stretch_rows(x, w, n, rest_len, alpha_s_t, t0x, t0y, t0z, J, C, at, lam)
         res = new
     if res > FTL_TOL and alpha_s_t == 0.0:
         # last resort (a step far beyond the linearization, e.g. one substep at 24 fps under a fall longer
@@ -883,6 +1135,11 @@ def simulate_part(
     col_tris,
     mesh_pts,
     mesh_tris,
+    col_bvh,
+    bvh_tris,
+    bvh_node,
+    bvh_box,
+    mesh_stack,
     out_points,
     out_vel,
     evals,
@@ -946,12 +1203,10 @@ def simulate_part(
         Jr = np.zeros((N, 9))
         Cr = np.zeros(N)
         atr = np.zeros(N)
-        band = np.zeros((N, BAND + 1))
+        band = np.zeros((N, BLK))
         rhs = np.zeros(N)
         dxs = np.zeros((n, 3))
         wj = np.zeros((N, 9))
-        ridx = np.zeros(N, np.int64)
-        grp = np.zeros(N, np.int64)
         xsave = np.zeros((n, 3))
         lsave = np.zeros(N)
         pen = np.zeros(n)
@@ -977,6 +1232,8 @@ def simulate_part(
         n_grav = 0
         n_wind = 0
         n_col = 0
+        n_newton = 0
+        n_ftl = 0
         for f in range(1, F):
             for sub in range(n_sub):
                 sf = (sub + 1.0) / n_sub
@@ -1056,7 +1313,7 @@ def simulate_part(
                     contact[i] = -1
                 for _ in range(n_iter):
                     # bending of the whole strand solved together, then its stretch (exact lengths)
-                    chain_iteration(
+                    steps = chain_iteration(
                         x,
                         w,
                         n,
@@ -1073,11 +1330,11 @@ def simulate_part(
                         rhs,
                         dxs,
                         wj,
-                        ridx,
-                        grp,
                         xsave,
                         lsave,
                     )
+                    n_newton += steps % 1000
+                    n_ftl += steps // 1000
                     # collisions: project the free points out of every declared collider
                     for k in range(K):
                         kind = col_kind[k]
@@ -1089,6 +1346,12 @@ def simulate_part(
                                 mesh_pts,
                                 mesh_tris,
                                 col_tris,
+                                col_bvh,
+                                bvh_tris,
+                                bvh_node,
+                                bvh_box,
+                                mesh_stack,
+                                worker,
                                 f - 1,
                                 f,
                                 sf,
@@ -1108,7 +1371,9 @@ def simulate_part(
                                 caux[i] = aux
                                 ctri[i] = tri
                                 cbary[i, 0], cbary[i, 1], cbary[i, 2] = wa, wb, wc
-                # friction against the collider's own motion, then a last projection
+                # friction against the collider's own motion, then a last projection of the points in
+                # contact (a point that never touched a collider in this substep was tested at its
+                # present position by every collider and not moved: the projection would not move it)
                 if K > 0:
                     for i in range(n_fixed, n):
                         k = contact[i]
@@ -1151,6 +1416,8 @@ def simulate_part(
                     for k in range(K):
                         kind = col_kind[k]
                         for i in range(n_fixed, n):
+                            if contact[i] < 0:
+                                continue
                             d, nx, ny, nz, aux, tri, wa, wb, wc = contact_distance(
                                 kind,
                                 k,
@@ -1158,6 +1425,12 @@ def simulate_part(
                                 mesh_pts,
                                 mesh_tris,
                                 col_tris,
+                                col_bvh,
+                                bvh_tris,
+                                bvh_node,
+                                bvh_box,
+                                mesh_stack,
+                                worker,
                                 f - 1,
                                 f,
                                 sf,
@@ -1180,7 +1453,24 @@ def simulate_part(
                 kind = col_kind[k]
                 for i in range(n_fixed, n):
                     d, nx, ny, nz, aux, tri, wa, wb, wc = contact_distance(
-                        kind, k, cur, mesh_pts, mesh_tris, col_tris, f - 1, f, 1.0, x[i, 0], x[i, 1], x[i, 2]
+                        kind,
+                        k,
+                        cur,
+                        mesh_pts,
+                        mesh_tris,
+                        col_tris,
+                        col_bvh,
+                        bvh_tris,
+                        bvh_node,
+                        bvh_box,
+                        mesh_stack,
+                        worker,
+                        f - 1,
+                        f,
+                        1.0,
+                        x[i, 0],
+                        x[i, 1],
+                        x[i, 2],
                     )
                     if margin - d > pmax:
                         pmax = margin - d
@@ -1192,6 +1482,8 @@ def simulate_part(
         evals[s, E_GRAVITY] = n_grav
         evals[s, E_WIND] = n_wind
         evals[s, E_COLLIDE] = n_col
+        evals[s, E_NEWTON] = n_newton
+        evals[s, E_FTL] = n_ftl
 
 
 def simulate_kernel(
@@ -1210,6 +1502,11 @@ def simulate_kernel(
     col_tris,
     mesh_pts,
     mesh_tris,
+    col_bvh,
+    bvh_tris,
+    bvh_node,
+    bvh_box,
+    mesh_stack,
     out_points,
     out_vel,
     evals,
@@ -1221,7 +1518,9 @@ def simulate_kernel(
     vectors; fparams (NUM_F,), iparams (NUM_I,) (the ``F_*`` and ``I_*`` indices); density_area: kg per
     metre of strand; gravity (3,) m/s^2; wind_vel (F, 3) m/s, wind_turb (F,); col_kind (K,) int64,
     col_prm (F, K, PRM) metres, col_tris (K, 2) int64 triangle ranges of mesh colliders, mesh_pts
-    (F, V, 3) metres, mesh_tris (T, 3) int64. Outputs: out_points, out_vel (F, P, 3) stage units,
+    (F, V, 3) metres, mesh_tris (T, 3) int64; col_bvh (K,) int64 root node of each mesh collider's tree
+    (-1: none), bvh_tris, bvh_node, bvh_box its arrays (:mod:`hairtool.kernels.sim_mesh`), mesh_stack
+    (workers, DEPTH) int64 scratch. Outputs: out_points, out_vel (F, P, 3) stage units,
     evals (S, NUM_E) int64 (zeroed by the caller), max_pen (S,) stage units."""
     parallel_range(
         simulate_part,
@@ -1241,6 +1540,11 @@ def simulate_kernel(
         col_tris,
         mesh_pts,
         mesh_tris,
+        col_bvh,
+        bvh_tris,
+        bvh_node,
+        bvh_box,
+        mesh_stack,
         out_points,
         out_vel,
         evals,
