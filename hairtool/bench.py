@@ -147,7 +147,7 @@ KNOBS: dict[str, Knob] = {
             "interpolate (of the level's children)",
             "ribbon area lost",
             "a level trades strands for time by design; with width_scale = 0 the kept strands widen by "
-            "1/sqrt(fraction), so the area lost is what the widening does not give back",
+            "1/fraction, so the area lost is what its fewer points cut off (chords of curls)",
         ),
         Knob(
             "shadow map resolution",

@@ -45,8 +45,9 @@ class LevelPlan:
 def plan_levels(bake: Bake, recipe: dict) -> list[LevelPlan]:
     """Children of each level: rank < fraction x (artist LOD density map); widths x the coverage factor.
 
-    A level's width factor is its ``width_scale`` or, where that is 0, 1/sqrt(fraction) (the
-    total projected width of the kept strands matches the full groom's), times the artist width map.
+    A level's width factor is its ``width_scale`` or, where that is 0, 1/fraction (the total
+    projected width of the kept strands matches the full groom's, so the coverage of strands thinner
+    than a pixel holds: alpha is proportional to width there), times the artist width map.
     """
     plans = []
     for i, level in enumerate(recipe["lod"]):
@@ -55,7 +56,7 @@ def plan_levels(bake: Bake, recipe: dict) -> list[LevelPlan]:
         if bake.lod_density is not None:
             keep_prob = keep_prob * bake.lod_density[:, i]
         children = np.flatnonzero(bake.lod_rank < keep_prob)
-        scale = float(level["width_scale"]) or 1.0 / np.sqrt(fraction)
+        scale = float(level["width_scale"]) or 1.0 / fraction
         mult = np.full(len(children), scale)
         if bake.lod_width is not None:
             mult = mult * bake.lod_width[children, i]
@@ -75,8 +76,9 @@ def blend_plan(bake: Bake, recipe: dict, level: float) -> LevelPlan:
     of level i + 1's: ranks below non-increasing fractions); the ones level i + 1 drops fade out one
     after another, a child at position ``t`` in the dropped ranks (0 next to the kept ones' edge...)
     over ``s`` in ``[t (1 - w), t (1 - w) + w]`` (``w`` = :data:`FADE_SHARE`), so on average ``1 - s``
-    of them are left; widths take the lerped factor (1/sqrt of the lerped fraction where the levels
-    scale by coverage, else the lerped ``width_scale``; artist width maps lerped too). The drawn
+    of them are left; the strands drawn widen so the drawn width (their number times their width
+    factor) moves linearly from level i's to level i + 1's (the full groom's where both levels
+    compensate automatically, 1 / fraction: the coverage holds; artist width maps lerped too). The drawn
     groom changes continuously with s: no strand pops between frames. s = 0 is level i exactly and
     s = 1 level i + 1's strands and widths; the samples per strand are level i's (they switch at 1)."""
     plans = plan_levels(bake, recipe)
@@ -98,11 +100,19 @@ def blend_plan(bake: Bake, recipe: dict, level: float) -> LevelPlan:
     t = np.where(dropped, (p_a - rank) / np.maximum(p_a - p_b, 1e-12), 0.0).clip(0.0, 1.0)
     w = FADE_SHARE
     fade = np.where(dropped, np.clip(1.0 - (s - t * (1.0 - w)) / w, 0.0, 1.0), 1.0)
-    f = f_a + s * (f_b - f_a)
     ws_a, ws_b = float(lv_a["width_scale"]), float(lv_b["width_scale"])
-    scale_a = ws_a or 1.0 / np.sqrt(f_a)
-    scale_b = ws_b or 1.0 / np.sqrt(f_b)
-    scale = 1.0 / np.sqrt(f) if not (ws_a or ws_b) else scale_a + s * (scale_b - scale_a)
+    scale_a = ws_a or 1.0 / f_a
+    scale_b = ws_b or 1.0 / f_b
+    # the drawn width (strands drawn x their width factor) goes linearly from level i's to level
+    # i + 1's as the staggered fades take the dropped strands away (mean(fade) of level i's strands are
+    # left: from 1 at s = 0 to level i + 1's share at s = 1, not linearly in s), and the strands drawn
+    # share it: with automatic widths (1 / fraction) on both sides it stays the full groom's
+    left = fade.mean() if len(fade) else 1.0
+    end = float(np.mean(~dropped)) if len(fade) else 1.0
+    h = (1.0 - left) / (1.0 - end) if end < 1.0 else s
+    g = 1.0 - (1.0 - f_b / f_a) * h  # the fraction drawn, relative to level i's (exact at both ends)
+    drawn_width = scale_a * f_a + h * (scale_b * f_b - scale_a * f_a)
+    scale = drawn_width / (f_a * g)
     mult = np.full(len(children), scale) * fade
     if bake.lod_width is not None:
         wa, wb = bake.lod_width[children, i], bake.lod_width[children, i + 1]

@@ -293,7 +293,7 @@ class LodLevel:
 
     fraction: float = _default("lod", _ITEMS, "fraction")  # of the children, in (0, 1]
     points: int = _default("lod", _ITEMS, "points")
-    width_scale: float = _default("lod", _ITEMS, "width_scale")  # 0: automatic, 1/sqrt(fraction)
+    width_scale: float = _default("lod", _ITEMS, "width_scale")  # 0: automatic, 1/fraction
     distance: float = _default("lod", _ITEMS, "distance")  # scene units (camera distance)
     density_image: str = _default("lod", _ITEMS, "density_image")  # absolute path, or ""
     width_image: str = _default("lod", _ITEMS, "width_image")  # absolute path, or ""

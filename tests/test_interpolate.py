@@ -292,10 +292,11 @@ def test_lod_levels_fewer_thicker_strands_fewer_points(sample):
     plans = plan_levels(b, d)
     assert [len(p.children) for p in plans] == [4000, 2000, 400]  # exact: ranks are a permutation
     assert set(plans[2].children) <= set(plans[1].children) <= set(plans[0].children)
-    np.testing.assert_allclose(plans[1].width_multiplier, 1 / np.sqrt(0.5))
-    # projected area (width x length summed): keeping a fraction f of the strands, each 1/sqrt(f)
-    # thicker, keeps sqrt(f) of it; fewer points shorten the polyline a little more (chords of
-    # curls): measured 0.69 and 0.28 against sqrt(f) = 0.71 and 0.32, so the bound is 15 %
+    np.testing.assert_allclose(plans[1].width_multiplier, 1 / 0.5)
+    # projected area (width x length summed): keeping a fraction f of the strands, each 1/f thicker,
+    # keeps all of it, but for fewer points shortening the polyline (chords of curls): the
+    # coverage of strands thinner than a pixel holds. Measured 0.97 and 0.89 (levels of 8 and 4
+    # points against 16), so the bound is 15 %
     interp = Interpolator(b, sample.guides, d, sample.meters_per_unit)
     areas = []
     for plan in plans:
@@ -305,7 +306,7 @@ def test_lod_levels_fewer_thicker_strands_fewer_points(sample):
         seg = np.linalg.norm(np.diff(pts, axis=1), axis=2)
         areas.append(float((0.5 * (widths[:, 1:] + widths[:, :-1]) * seg).sum()))
     ratios = np.array(areas) / areas[0]
-    np.testing.assert_allclose(ratios, np.sqrt([1.0, 0.5, 0.1]), rtol=0.15)
+    np.testing.assert_allclose(ratios, 1.0, rtol=0.15)
 
 
 def test_bake_command_writes_hair_that_usd_validates_and_golden(cli, tmp_path, regen_golden):
@@ -408,8 +409,9 @@ def test_degenerate_guides_interpolate_without_nan():
 
 def test_continuous_lod_blends_levels_without_pops(sample):
     """blend_plan: level i at s = 0, level i + 1's strands and widths as s -> 1, and between them the
-    dropped strands fade out one after another: the drawn width (sum of multipliers) moves in small
-    steps, never a jump; choose_lod blends only in the band before each threshold."""
+    dropped strands fade out one after another while the kept ones widen: the drawn width (sum of
+    multipliers, the coverage of thin strands) holds all the way, moving in small steps, never a
+    jump; choose_lod blends only in the band before each threshold."""
     from hairtool.lod import FADE_SHARE, blend_plan
     from hairtool.usd.scene_io import choose_lod
 
@@ -430,16 +432,25 @@ def test_continuous_lod_blends_levels_without_pops(sample):
     drawn = near1.children[near1.width_multiplier > 0]
     np.testing.assert_array_equal(drawn, plans[2].children)
     np.testing.assert_allclose(near1.width_multiplier[near1.width_multiplier > 0], plans[2].width_multiplier)
+    # level 0 (width_scale 1: explicit) into level 1 (automatic): the drawn width holds too
+    for s in np.linspace(0.0, 1.0, 51):
+        p = blend_plan(b, d, min(s, 1 - 1e-9))
+        np.testing.assert_allclose(p.width_multiplier.sum(), 3000.0, rtol=1e-6)
     totals = []
     for s in np.linspace(0.0, 1.0, 201):
         p = blend_plan(b, d, 1.0 + min(s, 1 - 1e-9))
         assert np.isfinite(p.width_multiplier).all() and (p.width_multiplier >= 0).all()
         totals.append(p.width_multiplier.sum())
+    totals = np.array(totals)
     steps = np.abs(np.diff(totals))
-    change = totals[0] - totals[-1]  # fewer, thicker strands: less total width (sqrt(f) of it)
-    # a discrete switch is one step of the whole change; here each step of s = 1/200 moves at most a
-    # few strands' fades (900 dropped strands, each over FADE_SHARE of s): under 5 % of the change
-    assert change > 0 and steps.max() < 0.05 * change, (steps.max(), change)
+    # fewer, thicker strands (1/fraction): the total drawn width is the full groom's at both ends
+    # (3000 children: 1200 x 1/0.4 and 300 x 1/0.1), and between them too: the kept strands widen
+    # by 1 / the fraction the staggered fades leave drawn (measured 6e-16 off)
+    np.testing.assert_allclose(totals, 3000.0, rtol=1e-6)
+    # each step of s = 1/200 moves at most a few strands' fades (900 dropped strands, each over
+    # FADE_SHARE of s) and the widening: under 1 % of the total (a discrete switch from 1200 strands
+    # of 1/0.4 to 300 of 1/0.1 would move each strand's width by 4x at once)
+    assert steps.max() < 0.01 * 3000.0, steps.max()
     assert FADE_SHARE < 1
     # the choice: whole levels outside the band, a fraction inside it
     th = (200.0, 600.0)
