@@ -10,10 +10,19 @@ JSON object).
   the GPU (the children interpolated and tessellated on the device): frames/s of the frame loop
   without the image encoding (``fps.render``: hair + render per frame, from the report's per-frame
   times) and end to end with PNG encoding in the background pool (``fps.end_to_end``); plus the
-  first frames on the CPU renderer for the ratio (``--cpu-frames``; 0: none).
+  first frames on the CPU renderer for the ratio (``--cpu-frames``; 0: none);
+- **where a frame's wall time goes** on the GPU (``breakdown_ms``, medians over the frames after the
+  first): the hair (the guides' shapes on the CPU, their upload, the kernels queued, the wait for
+  the box), the render's host set-up (views, lights, triangles, uploads), its launches, its GPU time
+  (CUDA events, first to last pass) and the GPU's PNG encoding and read-back, the wait for the GPU
+  and the copy out of the page-locked buffer, and the whole loop per frame (``loop``: read + hair +
+  render + queueing the write; the read-back of frame N overlaps the reading and the hair of N + 1).
 
     python benchmarks/bench_frames_gpu.py                       # every row (needs a CUDA GPU)
     python benchmarks/bench_frames_gpu.py --frames 48 --cpu-frames 2
+    NUMBA_ENABLE_CUDASIM=1 python benchmarks/bench_frames_gpu.py --only head --frames 3 --children 12 \
+        --guides 20 --size 16 --samples 1 --shadow-resolution 16 --cpu-frames 1 --hide-meshes
+                                                   # the simulator (about a minute): runs, no timings
 """
 
 from __future__ import annotations
@@ -131,6 +140,55 @@ def tessellation_rows(repeat: int, curves: int) -> list[dict]:
     return rows
 
 
+def breakdown(frames: list[dict]) -> dict:
+    """Medians (ms) of where each frame's wall time went on the GPU path, from the report's per-frame
+    ``seconds`` and ``gpu`` entries (``preview_frames``; docs/preview.md)."""
+
+    def med(get) -> float:
+        return round(statistics.median(get(f) for f in frames), 4)
+
+    def host(f, name):
+        return f["gpu"]["render"]["host_ms"].get(name, 0.0)
+
+    passes = lambda f: sum(f["gpu"]["render"]["passes_ms"].values())  # noqa: E731
+    launches = lambda f: sum(host(f, n) for n in f["gpu"]["render"]["passes_ms"])  # noqa: E731
+    return {
+        "read": med(lambda f: 1000 * f["seconds"]["read"]),
+        "hair.pose_cpu": med(lambda f: f["gpu"]["hair_ms"]["pose_cpu"]),
+        "hair.wait_previous": med(lambda f: f["gpu"]["hair_ms"]["wait_previous"]),
+        "hair.upload": med(lambda f: f["gpu"]["hair_ms"]["upload"]),
+        "hair.launch": med(lambda f: f["gpu"]["hair_ms"]["launch"]),
+        "hair.wait": med(lambda f: f["gpu"]["hair_ms"]["wait"]),
+        "hair": med(lambda f: 1000 * (f["seconds"]["interpolate"] + f["seconds"]["tessellate"])),
+        "render.setup": med(lambda f: host(f, "setup") + host(f, "upload_hair")),
+        "render.launch": med(launches),
+        "render.readback_queue": med(lambda f: host(f, "readback_queue") - host(f, "finish_previous")),
+        "render.finish_previous": med(lambda f: host(f, "finish_previous")),
+        "render.gpu": med(lambda f: f["gpu"]["render"]["gpu_ms"]),
+        "render.gpu_passes_sum": med(passes),
+        "render.png_gpu": med(lambda f: f["gpu"]["render"]["detail_ms"].get("png", 0.0)),
+        "render.readback_gpu": med(lambda f: f["gpu"]["render"]["detail_ms"].get("readback", 0.0)),
+        "render.wait": med(lambda f: host(f, "wait")),
+        "render.copy_out": med(lambda f: host(f, "readback")),
+        "render": med(lambda f: 1000 * f["seconds"]["render"]),
+        "queue_write": med(lambda f: 1000 * f["seconds"]["queue_write"]),
+        "loop": med(lambda f: 1000 * sum(f["seconds"].values())),
+    }
+
+
+def _meshes_hidden(layer: Path, out: Path) -> Path:
+    """A layer over ``layer`` that makes every Mesh prim invisible."""
+    from pxr import Usd, UsdGeom
+
+    stage = Usd.Stage.CreateNew(str(out))
+    stage.GetRootLayer().subLayerPaths.append(str(layer))
+    for prim in stage.Traverse():
+        if prim.IsA(UsdGeom.Mesh):
+            UsdGeom.Imageable(prim).CreateVisibilityAttr().Set(UsdGeom.Tokens.invisible)
+    stage.Save()
+    return out
+
+
 def head_turn_rows(args) -> dict:
     from hairtool import api
 
@@ -141,19 +199,30 @@ def head_turn_rows(args) -> dict:
 
         make = sample_module()
         make.main(
-            ["-o", str(tmp / "rest.usda"), "--animated", str(tmp / "turn.usda"), "--frames", str(args.frames)]
-        )
+            ["-o", str(tmp / "rest.usda"), "--animated", str(tmp / "turn.usda"), "--frames", str(args.frames),
+             "--guides", str(args.guides)]
+        )  # fmt: skip
         t = time.perf_counter()
         api.bake(tmp / "rest.usda", tmp / "baked.usdc", overrides={"children.count": args.children})
         out["bake_s"] = time.perf_counter() - t
+        scene, posed = tmp / "baked.usdc", tmp / "turn.usda"
+        if args.hide_meshes:  # (the simulator runs a Python thread per sample of every triangle)
+            scene, posed = (
+                _meshes_hidden(scene, tmp / "scene.usda"),
+                _meshes_hidden(posed, tmp / "posed.usda"),
+            )
         settings = {"resolution": (args.size, args.size)}
+        if args.shadow_resolution:
+            settings["shadow_resolution"] = args.shadow_resolution
+        if args.samples:
+            settings["samples"] = args.samples
         frames = list(range(1, args.frames + 1))
         runs = [("cuda", frames)]
         if args.cpu_frames:
             runs.append(("cpu", frames[: args.cpu_frames]))
         for device, wanted in runs:
             t = time.perf_counter()
-            report = api.preview_frames(tmp / "baked.usdc", tmp / f"{device}.####.png", wanted, guides=tmp / "turn.usda",
+            report = api.preview_frames(scene, tmp / f"{device}.####.png", wanted, guides=posed,
                                         settings=settings, device=device)  # fmt: skip
             wall = time.perf_counter() - t
             per = report["frames"]
@@ -174,7 +243,11 @@ def head_turn_rows(args) -> dict:
                 "wall_s": wall,
                 "strands": per[-1]["counts"].get("strands"),
                 "segments": per[-1]["counts"].get("segments"),
+                "loop_ms_median": 1000 * statistics.median(sum(f["seconds"].values()) for f in steady),
             }  # fmt: skip
+            out[device]["fps_loop"] = 1000.0 / out[device]["loop_ms_median"]
+            if all("gpu" in f for f in steady):
+                out[device]["breakdown_ms"] = breakdown(steady)
         if args.cpu_frames:
             from hairtool.image import read_image
 
@@ -206,6 +279,10 @@ def main() -> None:
     parser.add_argument("--size", type=int, default=1024)
     parser.add_argument("--curves", type=int, default=100_000, help="curves of the tessellation rows")
     parser.add_argument("--cpu-frames", type=int, default=2)
+    parser.add_argument("--guides", type=int, default=300, help="guides of the sample groom (head turn)")
+    parser.add_argument("--hide-meshes", action="store_true", help="head turn without its meshes (simulator)")
+    parser.add_argument("--shadow-resolution", type=int, default=0, help="head turn (0: the default)")
+    parser.add_argument("--samples", type=int, default=0, help="head turn, per pixel side (0: the default)")
     parser.add_argument("--only", default="", help="interpolation, tessellation, head")
     parser.add_argument("--keep", default="", help="copy the first and last frames of each run here")
     parser.add_argument("--json", action="store_true")
@@ -242,6 +319,12 @@ def main() -> None:
     for dev, r in report.get("head_turn", {}).items():
         if isinstance(r, dict):
             print(f"- head turn on {dev}: {r}")
+    r = report.get("head_turn", {}).get("cuda", {})
+    if "breakdown_ms" in r:
+        print("\nWhere a frame's wall time goes (head turn on the GPU, median ms over frames 2..N):\n")
+        print("| step | ms |\n|---|---|")
+        for name, ms in r["breakdown_ms"].items():
+            print(f"| {name} | {ms:.3f} |")
 
 
 if __name__ == "__main__":

@@ -19,6 +19,12 @@ kernel cache (compile) and again with the cache it left (load).
 
     python benchmarks/bench_preview_gpu.py                  # every row (needs a CUDA GPU)
     python benchmarks/bench_preview_gpu.py --only reference --repeat 50 --json
+    python benchmarks/bench_preview_gpu.py --only reference --no-cpu --hair-kernels segment,balanced
+
+``--hair-kernels segment,balanced`` also renders each row with each hair raster kernel
+(``cuda_raster.HAIR_KERNEL``: ``hair_kernel``, one thread per segment, and ``hair_balanced_kernel``, a
+block's columns shared among its threads), in one process, the kernels taking turns frame by frame,
+and reports each one's per-pass GPU times and whether the images are the same bytes.
 """
 
 from __future__ import annotations
@@ -136,6 +142,52 @@ def compile_times() -> dict:
     return out
 
 
+def compare_hair_kernels(gpu, scene, settings, kernels: list[str], repeat: int) -> dict:
+    """Each hair raster kernel's medians (GPU ms per frame, per pass, per raster step) over ``repeat``
+    frames, the kernels taking turns frame by frame (so drift and clocks hit them alike), and how their
+    images agree with the first kernel's (the RGBA and depth bytes of the first frame of each; and
+    whether each kernel's last frame repeats its first's bytes)."""
+    from hairtool.kernels import cuda_raster as K
+
+    saved = K.HAIR_KERNEL
+    images, last, stats = {}, {}, {name: {"frames": [], "passes": [], "detail": []} for name in kernels}
+    try:
+        for name in kernels:  # warm-up: compile or cache load; the image compared
+            K.HAIR_KERNEL = name
+            fb = gpu.render(scene, settings)
+            images[name] = (fb.rgba.copy(), fb.depth.copy(), dict(fb.counts))
+        for _ in range(repeat):
+            for name in kernels:
+                K.HAIR_KERNEL = name
+                fb = gpu.render(scene, settings)
+                last[name] = fb.rgba.tobytes() + fb.depth.tobytes()
+                stats[name]["frames"].append(gpu.last.gpu_ms)
+                stats[name]["passes"].append(dict(gpu.last.passes))
+                stats[name]["detail"].append(dict(gpu.last.detail))
+    finally:
+        K.HAIR_KERNEL = saved
+    out = {}
+    rgba0, depth0, counts0 = images[kernels[0]]
+    for name in kernels:
+        got = stats[name]
+        rgba, depth, counts = images[name]
+        out[name] = {
+            "gpu_ms": statistics.median(got["frames"]),
+            "gpu_ms_min": min(got["frames"]),
+            "passes_ms": {k: statistics.median(p[k] for p in got["passes"]) for k in got["passes"][0]},
+            "detail_ms": {k: statistics.median(p[k] for p in got["detail"]) for k in got["detail"][0]},
+            "identical_to_" + kernels[0]: bool(
+                rgba.tobytes() == rgba0.tobytes()
+                and depth.tobytes() == depth0.tobytes()
+                and counts == counts0
+            ),
+            "repeats_its_first_frame": last.get(name) == rgba.tobytes() + depth.tobytes(),
+            "pixels_differing": int((rgba != rgba0).any(axis=-1).sum()),
+            "max_abs_rgba": float(np.abs(rgba.astype(np.float64) - rgba0).max()),
+        }
+    return out
+
+
 def row_stem(name: str) -> str:
     return name.split(":")[0].split("(")[0].strip().replace(" ", "_")
 
@@ -180,8 +232,15 @@ def main() -> None:
     parser.add_argument(
         "--write-cpu-images", default="", help="render the rows on the CPU only and save them here"
     )
+    parser.add_argument(
+        "--hair-kernels",
+        default="",
+        help="comma-separated hair raster kernels to time against each other on every row "
+        "(segment: hair_kernel, balanced: hair_balanced_kernel), images compared byte for byte",
+    )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
+    hair_kernels = [k.strip() for k in args.hair_kernels.split(",") if k.strip()]
     if args.write_cpu_images:
         write_cpu_images(args)
         return
@@ -229,6 +288,8 @@ def main() -> None:
             "detail_ms": {k: statistics.median(p[k] for p in detail) for k in detail[0]},
             "counts": fb_gpu.counts,
         }
+        if hair_kernels:
+            row["hair_kernels"] = compare_hair_kernels(gpu, scene, settings, hair_kernels, args.repeat)
         stored = Path(args.cpu_images) / f"{row_stem(name)}.npz" if args.cpu_images else None
         if stored is not None and stored.exists():
             cpu_rgba = np.load(stored)["rgba"].astype(np.float32)
@@ -279,7 +340,7 @@ def main() -> None:
         cpu = f"{r['cpu_s']:.2f}" if "cpu_s" in r else "-"
         ratio = f"{r['ratio_gpu_time']:.0f}x" if r.get("ratio_gpu_time") else "-"
         print(
-            f"| {r['name']} | {r['segments']} | {r['gpu_ms']:.3f} | {r['fps_gpu']:.0f} | {r['wall_ms']:.2f} "
+            f"| {r['name']} | {r['segments']} | {r['gpu_ms']:.3f} | {r['fps_gpu'] or 0:.0f} | {r['wall_ms']:.2f} "
             f"| {cpu} | {ratio} | {mean} | {within} |"
         )
     print("\nPer pass (GPU ms, medians):\n")
@@ -287,6 +348,24 @@ def main() -> None:
         passes = ", ".join(f"{k} {v:.3f}" for k, v in r["passes_ms"].items())
         sub = ", ".join(f"{k} {v:.3f}" for k, v in r["detail_ms"].items())
         print(f"- {r['name']}: {passes} ({sub})")
+    if hair_kernels:
+        print(f"\nHair raster kernels (GPU ms, medians of {args.repeat} frames each, taking turns):\n")
+        print(
+            "| scene | kernel | GPU ms/frame | raster | hair steps | same image as " + hair_kernels[0] + " |"
+        )
+        print("| --- | --- | ---: | ---: | --- | --- |")
+        for r in results:
+            for name, k in r["hair_kernels"].items():
+                steps = ", ".join(
+                    f"{s} {v:.3f}" for s, v in k["detail_ms"].items() if s.startswith("raster.hair")
+                )
+                same = k["identical_to_" + hair_kernels[0]]
+                same = "yes" if same else f"no ({k['pixels_differing']} pixels, max {k['max_abs_rgba']:.3g})"
+                same += "" if k["repeats_its_first_frame"] else " (its frames differ from one another)"
+                print(
+                    f"| {r['name']} | {name} | {k['gpu_ms']:.3f} | {k['passes_ms'].get('raster', float('nan')):.3f} "
+                    f"| {steps} | {same} |"
+                )
     if "first_call_s" in report:
         print(f"\nFirst call in a fresh process (tiny scene, both blendings): {report['first_call_s']}")
 

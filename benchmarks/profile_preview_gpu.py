@@ -3,9 +3,11 @@ local memory per thread (the first things that limit occupancy).
 
     python benchmarks/profile_preview_gpu.py                       # reference opaque
     python benchmarks/profile_preview_gpu.py --opacity 0.6          # reference translucent
+    python benchmarks/profile_preview_gpu.py --hair-kernel segment  # the one-thread-per-segment kernel
     ncu --kernel-name-base mangled --kernel-name regex:hair_kernel --launch-skip 1 --launch-count 1 ... --renders 2 \\
         --section SpeedOfLight --section Occupancy --section WarpStateStats \\
-        python benchmarks/profile_preview_gpu.py
+        python benchmarks/profile_preview_gpu.py --hair-kernel segment
+    (the load-balanced kernel, the default: --kernel-name regex:hair_balanced_kernel)
 
 (The first render compiles or loads the kernels; the profiler's --launch-skip 1 skips its launches.)
 """
@@ -15,6 +17,7 @@ from __future__ import annotations
 import argparse
 import statistics
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -30,15 +33,27 @@ def main() -> None:
     parser.add_argument("--size", type=int, default=1024)
     parser.add_argument("--opacity", type=float, default=None)
     parser.add_argument("--renders", type=int, default=11)
+    parser.add_argument(
+        "--hair-kernel",
+        choices=("balanced", "segment"),
+        default=None,
+        help="cuda_raster.HAIR_KERNEL (default: its default, balanced)",
+    )
+    parser.add_argument("--blending", default=None, help="PreviewSettings.blending (default: analytic)")
     args = parser.parse_args()
 
     from bench_preview import build_scene
 
+    from hairtool.kernels import cuda_raster
     from hairtool.preview.gpu import GpuRenderer
     from hairtool.preview.scene import PreviewSettings
 
+    if args.hair_kernel:
+        cuda_raster.HAIR_KERNEL = args.hair_kernel
     scene = build_scene(args.hairs, args.segments, args.size, args.size, opacity=args.opacity)
     settings = PreviewSettings(resolution=(args.size, args.size))
+    if args.blending:
+        settings = replace(settings, blending=args.blending)
     gpu = GpuRenderer()
     gpu.render(scene, settings)  # compile or load, upload
     frames, passes = [], []

@@ -48,6 +48,49 @@ def _colour_channels(nchannels: int) -> slice:
     return slice(0, nchannels - 1) if nchannels in (2, 4) else slice(0, nchannels)
 
 
+def png_codes(pixels: np.ndarray, srgb: bool = True) -> np.ndarray:
+    """(H, W, C) uint8: the 8-bit codes a PNG stores for float pixels (H, W, C): NaN as 0, clamped
+    to [0, 1], the colour channels sRGB-encoded when ``srgb`` (never a trailing alpha), x 255
+    rounded half to even. What :func:`write_image` writes for float pixels."""
+    values = np.nan_to_num(np.asarray(pixels, dtype=np.float64), nan=0.0)
+    values = np.clip(values, 0.0, 1.0)
+    if srgb:
+        colour = _colour_channels(values.shape[2])
+        values[:, :, colour] = encode_srgb(values[:, :, colour])
+    return np.ascontiguousarray(np.rint(values * 255.0).astype(np.uint8))
+
+
+_png_thresholds: dict[bool, np.ndarray] = {}
+
+
+def png_thresholds(srgb: bool = True) -> np.ndarray:
+    """(255,) float32 T, increasing: the code :func:`png_codes` gives a float32 colour value x is the
+    number of entries of T at or below x (T[k - 1] is the smallest float32 whose code is at least k;
+    NaN and everything below T[0] are 0). A table lookup that a GPU makes from float32 values alone,
+    with the host's own float64 encoding deciding every boundary (found by bisection on the float32
+    bit patterns of [0, 1], which order as the values do)."""
+    got = _png_thresholds.get(bool(srgb))
+    if got is not None:
+        return got
+
+    def codes(bits: np.ndarray) -> np.ndarray:
+        values = bits.astype(np.int32).view(np.float32).reshape(-1, 1, 1)
+        return png_codes(values, srgb=srgb).reshape(-1).astype(np.int64)
+
+    want = np.arange(1, 256, dtype=np.int64)
+    lo = np.zeros(255, np.int64)  # code(lo) < k
+    hi = np.full(255, int(np.array(1.0, np.float32).view(np.int32)), np.int64)  # code(hi) >= k
+    while (hi - lo > 1).any():
+        mid = (lo + hi) // 2
+        up = codes(mid) >= want
+        hi = np.where(up, mid, hi)
+        lo = np.where(up, lo, mid)
+    table = hi.astype(np.int32).view(np.float32)
+    table.setflags(write=False)
+    _png_thresholds[bool(srgb)] = table
+    return table
+
+
 # --------------------------------------------------------------------------- reading
 def _open(path: Path) -> oiio.ImageInput:
     # Keep stored (unassociated) alpha: by default OIIO premultiplies PNG colour by alpha.
@@ -149,8 +192,9 @@ def write_image(
     (str -> string, int -> int, float -> float; OpenEXR ``float`` attributes are 32-bit, so
     a float reads back rounded to float32: pass a str for an exact value).
     ``.png``: 8-bit, C <= 4, values clamped to [0, 1], sRGB-encoded when ``srgb`` (the default
-    for PNG; alpha is never encoded), otherwise written linear (tagged as linear); PNG keeps
-    str metadata only (as text chunks).
+    for PNG; alpha is never encoded), otherwise written linear (tagged as linear): the codes of
+    :func:`png_codes`; uint8 pixels are taken as those codes already (written as they are, tagged
+    as ``srgb`` says); PNG keeps str metadata only (as text chunks).
     Channels are named Y (1), Y A (2), R G B (3), R G B A (4), ch0.. (more, EXR only), or
     ``channel_names`` (one distinct, non-empty name per channel; e.g. ``R G B A Z shadow`` for a
     render with depth and shadow AOVs; read them back with :func:`read_channel_names`).
@@ -193,12 +237,10 @@ def write_image(
         if nchannels > 4:
             raise ValueError(f"{path}: PNG holds at most 4 channels, got {nchannels}")
         encode = True if srgb is None else bool(srgb)
-        values = np.nan_to_num(np.asarray(pixels, dtype=np.float64), nan=0.0)
-        values = np.clip(values, 0.0, 1.0)
-        if encode:
-            colour = _colour_channels(nchannels)
-            values[:, :, colour] = encode_srgb(values[:, :, colour])
-        buffer = np.ascontiguousarray(np.rint(values * 255.0).astype(np.uint8))
+        if pixels.dtype == np.uint8:  # the codes themselves (png_codes', e.g. made on the GPU)
+            buffer = np.ascontiguousarray(pixels)
+        else:
+            buffer = png_codes(pixels, srgb=encode)
         spec.attribute("oiio:ColorSpace", "sRGB" if encode else "linear")
         spec.attribute("oiio:UnassociatedAlpha", 1)  # write alpha as given, never un-premultiply
     for name, value in (metadata or {}).items():

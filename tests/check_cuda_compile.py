@@ -71,6 +71,11 @@ def record(path: str) -> None:
         (translucent, PreviewSettings(**small, samples=3, aovs=("depth", "shadow"), shadow_taps=1)),
     ):
         gpu.render(scene, settings)
+    from hairtool.kernels import cuda_raster
+
+    cuda_raster.HAIR_KERNEL = "segment"  # the one-thread-per-segment hair kernel too (kept to compare)
+    gpu.render(translucent, PreviewSettings(**small, samples=1))
+    cuda_raster.HAIR_KERNEL = "balanced"
     frames_on_the_gpu()
     with open(path, "wb") as f:
         pickle.dump(seen, f)
@@ -98,15 +103,27 @@ def frames_on_the_gpu() -> None:
                 "4",
             ]
         )
+        levels = [{"fraction": 1.0, "distance": 0.0}, {"fraction": 0.5, "distance": 1e6}]
         api.bake(
             tmp / "rest.usda",
             tmp / "baked.usdc",
-            overrides={"children.count": 12, "output.points_per_child": 5},
+            overrides={"children.count": 12, "output.points_per_child": 5, "lod": levels},
         )
         scene = _meshes_hidden(tmp / "baked.usdc", tmp / "scene.usda")
         posed = _meshes_hidden(tmp / "turn.usda", tmp / "posed.usda")
         settings = {"resolution": (16, 12), "samples": 1, "shadow_resolution": 16, "samples_per_span": 2}
         api.preview_frames(scene, tmp / "f.#.png", [1, 2], guides=posed, settings=settings, device="cuda")
+        # a frame between two LOD levels (continuous LOD: the level's widths scaled per strand)
+        from hairtool.preview.gpu import default_renderer
+        from hairtool.preview.gpu_frames import GpuFrames
+        from hairtool.preview.render import make_interpolator
+        from hairtool.preview.scene import PreviewSettings
+        from hairtool.usd.scene_io import read_scene
+
+        (b,) = read_scene(tmp / "baked.usdc", hair="/Groom/hairtool/bake")[2]["baked"]
+        GpuFrames(default_renderer()).hair(
+            b, make_interpolator(b), 0.5, b.guide_points, PreviewSettings(samples_per_span=2)
+        )
 
 
 def compile_all(path: str, cc: tuple[int, int]) -> int:

@@ -209,6 +209,19 @@ def test_frames_on_the_gpu_match_the_cpu_frames(tmp_path):
         assert np.isfinite(gpu).all()
         d = np.abs(cpu.astype(np.float64) - gpu)
         assert d.mean() <= 0.5 / 255 and (d[..., 3] <= 1 / 255).mean() >= 0.99, (d.mean(), d.max())
+    # PNG frames: the 8-bit codes made on the GPU are the host's encoding of the GPU's float image
+    from hairtool.image import png_codes
+    from hairtool.preview.scene import PreviewSettings
+
+    report = api.preview_frames(
+        scene, tmp_path / "cuda.##.png", [1, 12], guides=posed, settings=settings, device="cuda"
+    )
+    assert report["device"]["ran"] == "cuda" and "png" in report["frames"][0]["gpu"]["render"]["detail_ms"]
+    background = np.asarray(PreviewSettings().background, np.float32)
+    for path, exr in zip(report["output"], images["cuda"], strict=True):
+        want = png_codes(exr[..., :3] + (1.0 - exr[..., 3:4]) * background)
+        got = np.rint(read_image(path) * 255).astype(int)
+        assert np.abs(got - want).max() <= (1 if REAL_GPU else 0)
 
 
 def _meshes_hidden(layer, out):
@@ -222,3 +235,44 @@ def _meshes_hidden(layer, out):
             UsdGeom.Imageable(prim).CreateVisibilityAttr().Set(UsdGeom.Tokens.invisible)
     stage.Save()
     return out
+
+
+def test_frame_widths_on_the_gpu_are_the_cpu_widths(tmp_path):
+    """Widths do not depend on the pose: a whole LOD level's on the GPU are the CPU's (``hair_prims``)
+    bit for bit, uploaded once; a frame between two levels (continuous LOD) scales the level's
+    unit-multiplier widths per strand, within float32 rounding of the CPU's."""
+    from dataclasses import replace
+
+    from hairtool import api
+    from hairtool.preview.gpu_frames import GpuFrames
+    from hairtool.preview.render import hair_prims, interpolated_curves, make_interpolator
+    from hairtool.preview.scene import PreviewSettings
+    from hairtool.usd.scene_io import read_scene
+    from tests.conftest import sample_module
+
+    sample_module().main(["-o", str(tmp_path / "rest.usda"), "--guides", "30"])
+    levels = [{"fraction": 1.0, "distance": 0.0}, {"fraction": 0.5, "distance": 50.0}]
+    overrides = {"children.count": 24, "output.points_per_child": 5, "lod": levels}
+    api.bake(tmp_path / "rest.usda", tmp_path / "baked.usdc", overrides=overrides)
+    _, _, info = read_scene(tmp_path / "baked.usdc", hair="/Groom/hairtool/bake")
+    (b,) = info["baked"]
+    interp = make_interpolator(b)
+    settings = PreviewSettings(samples_per_span=2)
+    frames = GpuFrames(G.GpuRenderer())
+    wants = {}
+    for level in (0.0, 0.6, 1.0):
+        made = frames.hair(b, interp, level, b.guide_points, settings)
+        cpu = hair_prims(
+            [interpolated_curves(replace(b, level=level), interp)], settings, spatial_order=False
+        )
+        n = cpu.num_strands
+        assert made.num_strands == n and (n == 24 if level < 1 else n < 24)
+        got = made.widths.copy_to_host().reshape(n, -1)[np.argsort(made.strand_ids)]
+        want = cpu.widths.reshape(n, -1)[np.argsort(cpu.strand_ids)]
+        assert want.max() > 0 and got.shape == want.shape
+        if level == int(level):
+            np.testing.assert_array_equal(got, want)
+        else:
+            np.testing.assert_allclose(got, want, rtol=1e-6, atol=0)
+        wants[level] = want
+    assert not np.allclose(wants[0.6], wants[0.0])  # (the blend's widths are its own)

@@ -192,6 +192,37 @@ def test_png_rgba_alpha_not_encoded_nor_premultiplied(tmp_path):
     assert back[0, 1].tolist() == [255, 0, 137, 0]  # colour kept under zero alpha
 
 
+@pytest.mark.parametrize("srgb", [True, False])
+def test_png_thresholds_give_the_png_codes(srgb):
+    """The GPU's lookup table (:func:`png_thresholds`: how many entries are at or below a float32
+    value) gives :func:`png_codes`' code for every value: random ones, each threshold and its float32
+    neighbours, the ends and non-finite values. (Every float32 in [0, 1] was checked once, both tables:
+    0 mismatches.)"""
+    table = himage.png_thresholds(srgb)
+    assert table.shape == (255,) and table.dtype == np.float32 and (np.diff(table) > 0).all()
+    rng = np.random.default_rng(3)
+    x = np.concatenate(
+        [
+            rng.uniform(-0.1, 1.1, 200_000).astype(np.float32),
+            table,
+            np.nextafter(table, np.float32(-1)),
+            np.nextafter(table, np.float32(2)),
+            np.array([np.nan, np.inf, -np.inf, 0.0, -0.0, 1.0, 0.0031308], np.float32),
+        ]
+    )
+    got = np.where(np.isnan(x), 0, np.searchsorted(table, x, side="right"))
+    np.testing.assert_array_equal(got, himage.png_codes(x.reshape(-1, 1, 1), srgb).reshape(-1))
+
+
+def test_png_of_codes_equals_png_of_floats(tmp_path):
+    """uint8 pixels are written as the codes they are: the same file as the float pixels they encode."""
+    rng = np.random.default_rng(4)
+    pixels = rng.uniform(-0.2, 1.2, (5, 7, 3)).astype(np.float32)
+    a = write_image(tmp_path / "f.png", pixels, metadata={"k": "v"}, srgb=True)
+    b = write_image(tmp_path / "c.png", himage.png_codes(pixels), metadata={"k": "v"}, srgb=True)
+    assert a.read_bytes() == b.read_bytes()
+
+
 def test_png_8bit_painted_map_reads_stored_values(tmp_path):
     levels = np.arange(256, dtype=np.float32).reshape(16, 16) / 255
     back = read_image(write_image(tmp_path / "m.png", levels, srgb=False))

@@ -691,6 +691,32 @@ def test_front_to_back_order_changes_no_pixel(perspective, monkeypatch):
 # hard cases
 
 
+def test_clip_triangles_without_a_cut_keeps_the_mesh_arrays():
+    """A view that cuts no triangle returns the mesh's own corner arrays (made once per mesh: the same
+    objects for every view) and the projection of the general path, bit for bit (the general path
+    keeps the uncut triangles first, in order, when another triangle is cut)."""
+    rng = np.random.default_rng(12)
+    corners = rng.uniform(-3, 3, (40, 3, 3)).astype(np.float32)
+    normals = rng.normal(size=(40, 3, 3)).astype(np.float32) * 2.0  # (not unit: normalized)
+    colors = rng.uniform(0, 1, (40, 3, 3)).astype(np.float32)
+    mesh = Mesh(corners=corners, normals=normals, colors=colors)
+    view = R.make_view(persp_camera(eye=(0, 0, 12), near=1.0), 32, 24)
+    other = R.make_view(persp_camera(eye=(2, 1, 14), near=1.0), 16, 16)
+    fast = R.clip_triangles(mesh, view)
+    assert fast[1] is R.mesh_attributes(mesh)[0] and R.clip_triangles(mesh, other)[2] is fast[2]
+    behind = np.array([[[0, 0, 11.5], [1, 0, 10], [0, 1, 10]]], np.float32)  # across the near plane
+    cut = Mesh(
+        corners=np.concatenate([corners, behind]),
+        normals=np.concatenate([normals, behind]),
+        colors=np.concatenate([colors, behind]),
+    )
+    general = R.clip_triangles(cut, view)
+    assert len(general[0]) > 40
+    for a, b in zip(fast, general, strict=True):
+        np.testing.assert_array_equal(a, b[:40])
+        assert a.dtype == b.dtype and a.flags.c_contiguous
+
+
 def test_hard_cases_render_finite_and_clip_at_the_near_plane():
     eye = np.array([0.0, 0.0, 10.0])
     strands = [

@@ -224,3 +224,51 @@ def test_farm_chunks_write_the_same_frames_as_one_run(head_turn, cli, tmp_path):
     report = json.loads(r.stdout)
     assert report["workers"] == 2 and [c["frames"] for c in report["chunks"]] == [[1, 3], [4, 5]]
     assert _png_bytes(report["output"]) == want
+
+
+@pytest.fixture(scope="module")
+def head_turn_lod(head_turn, tmp_path_factory):
+    """The head turn's rest groom baked with two LOD levels (level 1: half the children), the
+    threshold between the automatic camera's distance and the placeholder camera's (see the test)."""
+    from hairtool.api import bake
+
+    folder = Path(head_turn[0]).parent
+    baked = tmp_path_factory.mktemp("frames_lod") / "baked_lod.usdc"
+    levels = [{"fraction": 1.0, "distance": 0.0}, {"fraction": 0.5, "distance": LOD_THRESHOLD}]
+    overrides = {"children.count": 1500, "lod": levels}
+    bake(folder / "rest.usda", baked, overrides=overrides)
+    return baked, head_turn[1]
+
+
+#: Between the head turn's placeholder camera (read_scene's, framed on the rest guides: 92.37 cm from
+#: the posed guides' centre at frame 1) and the automatic camera framed on the posed hair (93.43).
+LOD_THRESHOLD = 92.9
+
+
+def test_first_frame_chooses_its_lod_from_the_framed_camera(head_turn_lod, tmp_path):
+    """Every frame, the first too, chooses its LOD level from the automatic camera that frames the
+    groom (not from the placeholder camera read_scene made before the hair was interpolated), so frame
+    1 of a run is drawn as frame 1 of a farm chunk and as every later frame."""
+    from hairtool import api
+    from hairtool.lod import plan_levels
+    from hairtool.usd.read import read_guide_points
+    from hairtool.usd.scene_io import choose_lod, read_scene
+
+    baked, turn = head_turn_lod
+    settings = {"resolution": (48, 48), "samples": 1, "shadow_resolution": 64, "lod_blend": False}
+    report = api.preview_frames(
+        baked, tmp_path / "l.####.png", [1, 2], guides=turn, settings=settings, device="cpu"
+    )
+    scene, _, info = read_scene(baked, hair="/Groom/hairtool/bake", time=1.0, settings=None)
+    (b,) = info["baked"]
+    pts = read_guide_points(turn, list(b.guide_paths), [1.0])[0]
+    centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+    framed = float(np.linalg.norm(centre - np.asarray(report["camera"]["position"])))
+    placeholder = float(np.linalg.norm(centre - scene.camera.position))
+    assert placeholder < LOD_THRESHOLD < framed  # the two cameras choose different levels
+    want = choose_lod((LOD_THRESHOLD,), framed, 2, blend=False)
+    assert want == 1.0
+    strands = len(plan_levels(b.bake, b.bake.recipe)[1].children)
+    for frame in report["frames"]:
+        assert frame["counts"]["strands"] == strands, frame["frame"]  # (frame 1 had level 0's)
+        assert frame["lod"] == {"/Groom/hairtool/bake": want}

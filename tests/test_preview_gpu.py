@@ -35,7 +35,7 @@ if not REAL_GPU and "numba.cuda" not in sys.modules:
 from hairtool.preview import gpu as G  # noqa: E402
 from hairtool.preview import render as R  # noqa: E402
 from hairtool.preview.plan import plan_render  # noqa: E402
-from hairtool.preview.scene import Light, PreviewSettings  # noqa: E402
+from hairtool.preview.scene import Light, Mesh, PreviewSettings  # noqa: E402
 from tests.test_preview import QUIET, _twin_scene, make_hair, ortho_camera, persp_camera, quad, scene_of  # noqa: E402
 
 USABLE, WHY = G.cuda_status()
@@ -203,6 +203,43 @@ def test_buffers_and_hair_are_kept_across_renders(gpu):
     assert {name for name, _ in gpu.last.passes} == set(plan_render(scene, settings).names)
 
 
+def test_png_codes_made_on_the_gpu(gpu):
+    """``render(png=True)``: the PNG's 8-bit codes of the image over the background, made on the GPU
+    and read back alone (no float RGBA, no depth): the host's encoding of the float image
+    (``png_codes(over(background))``; on a GPU a multiply-add may fuse: within one code)."""
+    from hairtool.image import png_codes
+
+    scene = _shadow_scene(True)
+    settings = PreviewSettings(samples=2, shadow_resolution=32, background=(0.3, 0.1, 0.6))
+    float_fb = gpu.render(scene, settings)
+    got = gpu.render(scene, settings, png=True)
+    assert got.rgba is None and got.depth is None and got.png.dtype == np.uint8
+    want = png_codes(float_fb.over(settings.background))
+    assert got.png.shape == want.shape == (16, 16, 3)
+    d = np.abs(got.png.astype(int) - want)
+    assert d.max() <= (1 if REAL_GPU else 0), d.max()
+    assert len(np.unique(want)) > 10  # (a picture, not a flat colour)
+    assert [name for name, _ in got.timings] == plan_render(scene, settings).names
+    assert [name for name, _ in gpu.last.detail][-2:] == ["png", "readback"]
+
+
+def test_queued_renders_keep_their_images(gpu):
+    """``render(wait=False)`` returns at once; a second render (whose read-back refills the same
+    page-locked buffers) first finishes the one before: both images are the ones rendered alone."""
+    a, b = _shadow_scene(True), _shadow_scene(False)
+    settings = PreviewSettings(samples=1, shadow_resolution=32, aovs=("depth",))
+    alone = [gpu.render(a, settings), gpu.render(b, settings)]
+    first = gpu.render(a, settings, wait=False)
+    second = gpu.render(b, settings, wait=False)
+    assert first.ready and not second.ready
+    for want, got in zip(alone, (first.result(), second.result()), strict=True):
+        np.testing.assert_array_equal(got.rgba, want.rgba)
+        np.testing.assert_array_equal(got.depth, want.depth)
+        np.testing.assert_array_equal(got.aovs["depth"], want.aovs["depth"])
+        assert got.counts == want.counts
+    assert second.result() is second.result() and gpu.last.host["wait"] >= 0
+
+
 # ------------------------------------------------------------------------------------------
 # --device
 
@@ -254,6 +291,114 @@ def test_cli_device_flag(cli, tmp_path, monkeypatch):
     assert r.exit_code == 0
     device = json.loads(r.stdout)["device"]
     assert device["ran"] == "cpu" and "numba-cuda is not installed" in device["why"]
+
+
+# ------------------------------------------------------------------------------------------
+# the load-balanced hair kernel: hair_kernel's fragments, the same buffers
+
+
+def _balance_scene(perspective):
+    """Thin and wide ribbons of 1 to 13 segments (runs of 8 and fewer), x- and y-major, some leaving
+    the picture, one crossing the near plane (perspective), one of zero width, over a triangle."""
+    rng = np.random.default_rng(18)
+    strands, widths = [], []
+    for length, width, steep in [
+        (13, 0.3, False),
+        (9, 0.25, True),
+        (6, 2.5, False),
+        (4, 3.5, True),
+        (2, 0.4, False),
+        (2, 4.0, True),
+        (5, 0.6, False),
+        (3, 1.2, True),
+        (8, 0.2, False),
+        (11, 1.8, False),
+        (2, 0.05, True),
+        (7, 0.9, True),
+    ]:
+        step = rng.uniform([1.0, -1.5, -0.6], [2.5, 1.5, 0.6], size=(length, 3))
+        if steep:
+            step = step[:, [1, 0, 2]]
+        start = rng.uniform([-14, -11, -2], [2, 6, 2])
+        strands.append(start + np.cumsum(step, axis=0))
+        widths.append(width)
+    strands.append(np.array([[-3.0, 2.0, 0.0], [1.0, 4.0, 12.0], [4.0, 5.0, 27.0]]))  # past near (z 25)
+    strands.append(np.array([[-9.0, -7.0, 0.0], [9.0, -6.0, 0.0]]))  # zero width
+    strands.append(np.array([[2.0, -1.0, 0.5], [2.0 + 1e-4, -1.0, 0.5]]))  # shorter than a sample
+    widths += [0.5, 0.0, 0.5]
+    hair = make_hair(strands, widths=widths, colors=rng.uniform(0.2, 0.9, size=(len(strands), 3)))
+    tri = Mesh(
+        corners=np.array([[[-2, -9, -1.5], [9, -9, -1.5], [9, 2, -1.5]]], np.float32),
+        normals=np.tile(np.array([0, 0, 1], np.float32), (1, 3, 1)),
+        colors=np.full((1, 3, 3), 0.6, np.float32),
+    )
+    camera = persp_camera(eye=(0, 0, 30), near=5.0) if perspective else ortho_camera(12, 9)
+    light = Light(kind="distant", direction=(-0.3, -0.8, -0.6), shadow=False, intensity=0.9)
+    return scene_of(hair, tri, camera, (light,), resolution=(32, 24))
+
+
+#: The raster pass's buffers (GpuRenderer._raster) of each blending.
+_RASTER_BUFFERS = {
+    "alpha_to_coverage": ("raster.vbuf",),
+    "analytic": ("raster.vbuf", "raster.kbuf2", "raster.tail1"),
+    "kbuffer": ("raster.vbuf", "raster.kbuf", "raster.frag_a", "raster.frag_u", "raster.tail"),
+}
+
+
+@pytest.mark.parametrize(
+    ("perspective", "blending", "opacity", "per_vertex", "samples"),
+    [
+        (True, "alpha_to_coverage", 1.0, False, 2),
+        (False, "alpha_to_coverage", 0.7, True, 1),
+        (True, "analytic", 1.0, False, 2),
+        (False, "analytic", 0.8, True, 1),
+        (True, "kbuffer", 0.6, False, 1),
+        (False, "kbuffer", 0.7, True, 2),
+    ],
+)
+def test_balanced_hair_kernel_makes_the_segment_kernels_buffers(
+    gpu, monkeypatch, perspective, blending, opacity, per_vertex, samples
+):
+    """hair_balanced_kernel (a block's work items, one candidate sample each, shared among its threads)
+    against hair_kernel (one thread per segment): every phase (alpha to coverage, analytic coverage,
+    the k-buffer's keys and tail) leaves the same bytes in every raster buffer (an analytic sample's
+    -log transmittance once past saturation aside: which fragments still add there depends on thread
+    order, in either kernel; its alpha is 1), so the same image; several blocks, opacity per strand
+    and per vertex."""
+    from hairtool.kernels import cuda_raster as K
+
+    scene = _balance_scene(perspective)
+    hair = scene.hair
+    if per_vertex:  # opacity varying along each strand
+        ramp = np.linspace(opacity, 1.0, hair.num_vertices, dtype=np.float32)
+        hair = replace(hair, opacity=ramp[::-1].copy())
+    else:
+        hair = replace(hair, opacity=np.full_like(hair.opacity, opacity))
+    scene = replace(scene, hair=hair)
+    settings = replace(QUIET, samples=samples, blending=blending, kbuffer_size=2)
+    assert plan_render(scene, settings).blending == blending
+    got = {}
+    for which in ("segment", "balanced"):
+        monkeypatch.setattr(K, "HAIR_KERNEL", which)
+        fb = gpu.render(scene, settings)
+        buffers = {name: gpu._buffers[name][2] for name in _RASTER_BUFFERS[blending]}
+        got[which] = (fb, {name: dev.copy_to_host() for name, dev in buffers.items()})
+        for dev in buffers.values():  # the next render starts from other bytes
+            dev.copy_to_device(np.full(dev.shape, 7, dev.dtype))
+    (old, old_bufs), (new, new_bufs) = got["segment"], got["balanced"]
+    if not REAL_GPU:  # more than two blocks (the simulator's are 32 threads, a GPU's 128)
+        assert old.counts["visible_runs"] * R.RUN_SEGMENTS > 2 * gpu.threads
+    assert old.rgba[..., 3].max() > 0.5
+    for name in old_bufs:
+        a, b = new_bufs[name], old_bufs[name]
+        if name == "raster.tail1":  # past saturation which fragments add depends on order (alpha 1)
+            a, b = np.minimum(a, K.SATURATED_DEPTH), np.minimum(b, K.SATURATED_DEPTH)
+        if name in ("raster.frag_a", "raster.frag_u"):  # the kept fragments' (the rest is never written)
+            kept = old_bufs["raster.kbuf"] != G.EMPTY
+            a, b = a[kept], b[kept]
+        np.testing.assert_array_equal(a, b, err_msg=name)
+    np.testing.assert_array_equal(new.rgba, old.rgba)
+    np.testing.assert_array_equal(new.depth, old.depth)
 
 
 # ------------------------------------------------------------------------------------------
@@ -332,6 +477,7 @@ def test_every_kernel_compiles_for_a_real_gpu():
     print(run.stdout)
     assert run.returncode == 0, run.stdout + run.stderr
     assert " 0 failed" in run.stdout and "ok   hair_kernel" in run.stdout
+    assert "ok   hair_balanced_kernel" in run.stdout
 
 
 def test_import_cuda_restores_row_stack_for_numba_cuda(monkeypatch):

@@ -12,8 +12,8 @@ GPU from the same Python functions (:func:`hairtool.kernels.cuda_shared.device`)
   running the CPU's general path (:func:`hairtool.kernels.tessellate._tessellate_curve`: B-spline
   spans, tangents, vanishing derivatives, double-reflection frames), the CPU's vectorized float32
   lane batches left out (they compute the same values by another loop order);
-- :func:`gather_rows_kernel`, :func:`widths_rows_kernel`, :func:`clamp_widths_kernel`: the pinned
-  ends' repeated points and widths, the widths evaluated with the basis as points;
+- :func:`gather_rows_kernel`: the pinned ends' repeated points; :func:`scale_widths_kernel`: a
+  continuous LOD's widths (the level's at unit multiplier, scaled per strand);
 - :func:`bounds_kernel`: the finite min/max of the points (the light views frame the scene's box).
 """
 
@@ -248,22 +248,12 @@ def gather_rows_kernel(src, index, out):
 
 
 @cuda.jit(**KERNEL)
-def widths_rows_kernel(widths, index, out):
-    """out[i] = (widths[index[i]], 0, 0) in float64: the widths packed as points, to be evaluated
-    with the curves' basis (``hair_prims`` evaluates them so, in float64)."""
-    i = cuda.grid(1)
-    if i < index.shape[0]:
-        out[i, 0] = widths[index[i]]
-        out[i, 1] = 0.0
-        out[i, 2] = 0.0
-
-
-@cuda.jit(**KERNEL)
-def clamp_widths_kernel(evaluated, out):
-    """out[i] = float32(max(evaluated[i, 0], 0)): the evaluated widths (never negative)."""
+def scale_widths_kernel(unit, multiplier, per_curve, out):
+    """out[i] = unit[i] * multiplier[i // per_curve] (float32): tessellated widths at unit multiplier
+    scaled per strand (a continuous LOD's blend); every strand has ``per_curve`` samples."""
     i = cuda.grid(1)
     if i < out.shape[0]:
-        out[i] = max(evaluated[i, 0], 0.0)
+        out[i] = unit[i] * multiplier[i // per_curve]
 
 
 @cuda.jit(**KERNEL)

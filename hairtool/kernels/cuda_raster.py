@@ -7,9 +7,12 @@ alpha-to-coverage thresholds, shading (``shade_hair_fragment``, ``shade_mesh_sam
 (``pcf_visibility``), the per-strand jitter hash, the triangles' barycentrics. What differs is the
 parallel structure:
 
-- one thread per hair segment (its run of ``RUN_SEGMENTS`` binned first: ``bin_runs_kernel`` keeps the
-  runs whose screen box touches the image, with the CPU's ``segment_bounds`` / ``tile_box``), one block
-  per triangle (its threads over the samples of its box), one thread per pixel for the resolve;
+- hair: the segments of the runs of ``RUN_SEGMENTS`` that ``bin_runs_kernel`` keeps (their screen box
+  touches the image, with the CPU's ``segment_bounds`` / ``tile_box``), load-balanced
+  (``hair_balanced_kernel``: a block sets up one segment per thread, then its threads share the block's
+  work items, one sample candidate each; ``hair_kernel``, one thread per segment, makes the same
+  fragments and is kept to compare with, :data:`HAIR_KERNEL`); one block per triangle (its threads over
+  the samples of its box), one thread per pixel for the resolve;
 - **alpha to coverage**: a visibility buffer of one uint64 per sample, ``depth bits << 32 | id``
   (:func:`~hairtool.kernels.cuda_shared.pack_key`), settled by ``cuda.atomic.min``: the nearest fragment
   that passes its coverage threshold, whatever the order threads run in. Triangles have ids
@@ -139,6 +142,28 @@ def fill_u64_kernel(flat, value):
     i = cuda.grid(1)
     if i < flat.shape[0]:
         flat[i] = value
+
+
+# ---------------------------------------------------------------------------------------- image
+@cuda.jit(**KERNEL)
+def png_kernel(rgba, background, thresholds, out):
+    """out (H, W, 3) uint8: the PNG's codes of the colour over ``background`` (3,) float32, one
+    thread per pixel: ``Framebuffer.over``'s float32 sum, then per channel how many of the sorted
+    float32 ``thresholds`` (255,) are at or below it (:func:`hairtool.image.png_thresholds`, made
+    from the host's encoding: the codes of :func:`hairtool.image.png_codes`), by bisection."""
+    px, py = cuda.grid(2)
+    if py >= rgba.shape[0] or px >= rgba.shape[1]:
+        return
+    keep = np.float32(1.0) - rgba[py, px, 3]
+    for c in range(3):
+        v = rgba[py, px, c] + keep * background[c]
+        code = 0
+        step = 128
+        while step > 0:
+            if code + step <= thresholds.shape[0] and thresholds[code + step - 1] <= v:
+                code += step
+            step //= 2
+        out[py, px, c] = code
 
 
 # ---------------------------------------------------------------------------------------- vertices
@@ -479,6 +504,10 @@ def _hair_fragment(
     its alpha and parameter; every other one goes into the sample's tail.
     width_px: the image width in pixels; n: samples per pixel side; n2 = float(n * n); rot_scale: the
     hash's scale to [0, n2).
+
+    The float32 values (opacity, vertex colours) meet float64 ones through ``float()``: what numba does
+    anyway (float32 * float64 is float64; differences of two float32 stay float32), and under the
+    simulator what makes numpy do the same (its float32 * Python float is float32, * np.float64 float64).
     """
     if alpha <= 0.0:
         return
@@ -488,9 +517,9 @@ def _hair_fragment(
     if phase == 3:
         z = key_depth(key, persp)
         if opacity_per_vertex:
-            alpha *= op_a + (param_at(tt, z, iz1, ta, tb, persp)) * (op_b - op_a)
+            alpha *= float(op_a) + (param_at(tt, z, iz1, ta, tb, persp)) * float(op_b - op_a)
         else:
-            alpha *= op_a
+            alpha *= float(op_a)
         if alpha < MIN_ALPHA:
             return
         vkey = pack_key(z, id_base + k)
@@ -511,7 +540,7 @@ def _hair_fragment(
     if phase == 0 and not opacity_per_vertex:
         # alpha to coverage with one opacity per strand: the depth test first (a fragment behind the
         # sample's current key can never be the nearest: keys only decrease), then the threshold
-        alpha *= op_a
+        alpha *= float(op_a)
         if alpha < MIN_ALPHA:
             return
         vkey = pack_key(key_depth(key, persp), id_base + k)
@@ -525,9 +554,9 @@ def _hair_fragment(
     z = key_depth(key, persp)
     u = param_at(tt, z, iz1, ta, tb, persp)
     if opacity_per_vertex:
-        alpha *= op_a + u * (op_b - op_a)
+        alpha *= float(op_a) + u * float(op_b - op_a)
     else:
-        alpha *= op_a
+        alpha *= float(op_a)
     if alpha < MIN_ALPHA:
         return
     vkey = pack_key(z, id_base + k)
@@ -566,7 +595,8 @@ def _hair_fragment(
     # transmittance, in fixed point: integer sums do not depend on the order threads add them in)
     for ch in range(3):
         c0 = vertex_rgb[a, ch]
-        cuda.atomic.add(tail, (iy, ix, ch), to_fixed(alpha * (c0 + u * (vertex_rgb[a + 1, ch] - c0))))
+        rgb = float(c0) + u * float(vertex_rgb[a + 1, ch] - c0)
+        cuda.atomic.add(tail, (iy, ix, ch), to_fixed(alpha * rgb))
     cuda.atomic.add(tail, (iy, ix, 3), to_fixed(alpha))
     cuda.atomic.add(tail, (iy, ix, 4), to_fixed(min(-math.log(max(1.0 - alpha, 1e-30)), TAIL_MAX_DEPTH)))
 
@@ -762,6 +792,423 @@ def hair_kernel(
                 tail,
                 vertex_rgb,
             )
+
+
+# ---------------------------------------------------------------------------------------- hair, load-balanced
+#: Threads per block of ``hair_balanced_kernel`` at most (its shared memory holds one segment's set-up
+#: per thread: 17 float64, 2 float32, 3 + 2 64-bit and 3 32-bit integers, 196 B: 24.5 KB at 128; ptxas
+#: (CUDA 13.0, sm_90): 60 registers, no spills, so 8 blocks of 128 per SM by registers and by shared
+#: memory, 50 % occupancy; ``hair_kernel``: 132 registers).
+HAIR_BLOCK = 128
+
+#: Rows of ``hair_balanced_kernel``'s float64 set-up (one column per segment slot of the block).
+S_X0, S_Y0, S_DX, S_DY, S_INV_LEN2, S_NX, S_NY, S_W0, S_W1 = 0, 1, 2, 3, 4, 5, 6, 7, 8
+S_Z0, S_Z1, S_IZ0, S_IZ1, S_TA, S_TB, S_SLOPE, S_SPREAD = 9, 10, 11, 12, 13, 14, 15, 16
+S_ROWS = 17
+#: Its flags: the major axis is x, the strand's last segment, a thin ribbon.
+F_X_MAJOR = 1
+F_LAST = 2
+F_THIN = 4
+
+#: Which kernel :func:`hair_launch` launches: "balanced" (``hair_balanced_kernel``) or "segment"
+#: (``hair_kernel``, one thread per segment: the earlier one, kept to compare with). Both make the
+#: same fragments with the same arguments, so the same image.
+HAIR_KERNEL = "balanced"
+
+
+@cuda.jit(device=True)
+def _hair_setup(
+    phase,
+    i,
+    limit,
+    visible,
+    run_segments,
+    runs,
+    seg_curve,
+    seg_last,
+    screen,
+    points,
+    widths,
+    opacity,
+    opacity_per_vertex,
+    strand_ids,
+    seed,
+    clip,
+    depth_row,
+    view,
+    t,
+    su,
+    sop,
+    sid,
+    shash,
+    smeta,
+):
+    """The set-up of segment slot i (< limit = visible runs x run_segments) as ``hair_kernel`` does it
+    (projection and near clipping, culling, frame, thin or wide, the columns its ribbon crosses),
+    stored in column t of the block's shared arrays: su (S_ROWS, B) float64 (rows S_*), sop (2, B)
+    float32 (opacity at both ends), sid (2, B) int64 (segment, first vertex), shash (B,) uint64 (the
+    strand's hash), smeta (3, B) int32 (first column, flags F_*, rows of a wide ribbon's band). Returns
+    its number of work items (0: nothing to draw, and what was stored is not read): a thin ribbon's
+    columns (x 2 for the k-buffer's tent), a wide one's columns x rows.
+
+    S_SLOPE is the thin ribbon's dv / du or the wide one's band slope, S_SPREAD its stretch or the
+    band's half-height: the values ``hair_kernel`` computes for each."""
+    if i >= limit:
+        return 0
+    slot = i // run_segments
+    run = visible[slot]
+    j = i - slot * run_segments
+    if j >= runs[run, 2]:
+        return 0
+    k = runs[run, 0] + j
+    a = runs[run, 1] + j
+    # (each value goes to shared memory as soon as it is known: fewer live registers)
+    sid[0, t] = k
+    sid[1, t] = a
+    c = seg_curve[k]
+    op_a = opacity[a] if opacity_per_vertex else opacity[c]
+    sop[0, t] = op_a
+    sop[1, t] = opacity[a + 1] if opacity_per_vertex else op_a
+    shash[t] = np.uint64(strand_ids[c]) * np.uint64(0x9E3779B97F4A7C15) + np.uint64(seed)
+    flags = F_LAST if seg_last[k] != 0 else 0
+    ok, x0, y0, z0, w0, x1, y1, z1, w1, ta, tb = segment_screen(
+        a, screen, points, widths, clip, depth_row, view
+    )
+    if ok == 0.0:
+        return 0
+    su[S_Z0, t] = z0
+    su[S_Z1, t] = z1
+    su[S_IZ0, t] = 1.0 / z0
+    su[S_IZ1, t] = 1.0 / z1
+    su[S_TA, t] = ta
+    su[S_TB, t] = tb
+    su[S_W0, t] = w0
+    su[S_W1, t] = w1
+    sw = int(view[V_WIDTH])
+    sh = int(view[V_HEIGHT])
+    h = footprint_half_width(w0, w1, True)
+    if max(x0, x1) + h < 0 or min(x0, x1) - h > sw or max(y0, y1) + h < 0 or min(y0, y1) - h > sh:
+        return 0
+    if (x1 - x0) * (x1 - x0) + (y1 - y0) * (y1 - y0) < DEGENERATE_SAMPLES * DEGENERATE_SAMPLES:
+        return 0
+    dx, dy, inv_len2, nx, ny = segment_frame(x0, y0, x1, y1)
+    su[S_X0, t] = x0
+    su[S_Y0, t] = y0
+    su[S_DX, t] = dx
+    su[S_DY, t] = dy
+    su[S_INV_LEN2, t] = inv_len2
+    su[S_NX, t] = nx
+    su[S_NY, t] = ny
+    x_major = abs(dx) >= abs(dy)
+    if x_major:
+        lo_u, hi_u = 0, sw
+        du, dv = dx, dy
+        flags |= F_X_MAJOR
+    else:
+        lo_u, hi_u = 0, sh
+        du, dv = dy, dx
+    stretch = math.sqrt(dx * dx + dy * dy) / abs(du)
+    if max(w0, w1) * stretch <= 1.0:
+        # thin ribbon: at most one sample high in every column it crosses
+        reach = THIN_REACH_TENT if (phase == 1 or phase == 2) else THIN_REACH_BOX
+        first_u, last_u = major_range(x_major, x0, y0, x1, y1, nx, ny, reach, lo_u, hi_u)
+        su[S_SLOPE, t] = dv / du
+        su[S_SPREAD, t] = stretch
+        flags |= F_THIN
+    else:
+        # wide ribbon: the band across the major axis
+        first_u, last_u = major_range(x_major, x0, y0, x1, y1, nx, ny, h, lo_u, hi_u)
+        _v0, slope, half, _u0 = band(x_major, x0, y0, nx, ny, h)
+        su[S_SLOPE, t] = slope
+        su[S_SPREAD, t] = half
+    smeta[0, t] = first_u
+    smeta[1, t] = flags
+    if last_u < first_u:
+        return 0
+    if flags & F_THIN:  # (k-buffer: the tent's two rows, work items (column, row))
+        return (last_u - first_u + 1) * (2 if (phase == 1 or phase == 2) else 1)
+    # a wide ribbon's work items are (column, row of its band): a column's band (minor_range) holds at
+    # most floor(2 half + 2 BAND_MARGIN + rounding) + 1 <= int(2 half) + 2 samples
+    rows = int(2.0 * half) + 2
+    smeta[2, t] = rows
+    return (last_u - first_u + 1) * rows
+
+
+@cuda.jit(**KERNEL)
+def hair_balanced_kernel(
+    phase,
+    counters,
+    visible,
+    run_segments,
+    runs,
+    seg_curve,
+    seg_last,
+    screen,
+    points,
+    widths,
+    opacity,
+    opacity_per_vertex,
+    strand_ids,
+    seed,
+    clip,
+    depth_row,
+    view,
+    width_px,
+    n,
+    n2,
+    rot_scale,
+    lut_div,
+    lut_mod,
+    id_base,
+    mesh_buf,
+    vbuf,
+    kbuf,
+    frag_a,
+    frag_u,
+    tail,
+    vertex_rgb,
+):
+    """``hair_kernel``'s fragments (the same calls of ``_hair_fragment`` with the same arguments, so
+    the same image: its atomics do not depend on order), load-balanced over a block's threads.
+
+    A block of B threads (B <= HAIR_BLOCK, launch [ceil(slots / B), B]) takes B consecutive segment
+    slots: each thread sets up its segment (:func:`_hair_setup`) into shared memory with its number
+    of work items; a scan of those gives each segment's first; then the threads stride over the
+    block's work items, the owner found by bisection of the scan. A work item is one candidate sample:
+    a thin ribbon's sample of one column (the k-buffer's tent: one of its two rows), a wide ribbon's
+    (column, row of the band), past the band's end in that column nothing. A warp's threads so work on
+    neighbouring samples of one segment instead of on segments of 1 to hundreds of columns each, and
+    no thread keeps a loop's state (60 registers against hair_kernel's 132)."""
+    t = int(cuda.threadIdx.x)
+    nthreads = int(cuda.blockDim.x)
+    limit = counters[0] * run_segments
+    first = int(cuda.blockIdx.x) * nthreads
+    if first >= limit:  # the whole block (no syncthreads passed yet): past the visible runs
+        return
+    su = cuda.shared.array((S_ROWS, HAIR_BLOCK), np.float64)
+    sop = cuda.shared.array((2, HAIR_BLOCK), np.float32)
+    sid = cuda.shared.array((2, HAIR_BLOCK), np.int64)
+    shash = cuda.shared.array(HAIR_BLOCK, np.uint64)
+    smeta = cuda.shared.array((3, HAIR_BLOCK), np.int32)
+    scan = cuda.shared.array((2, HAIR_BLOCK), np.int64)  # (a block's items can pass 2^31: wide ribbons)
+
+    # ---- set-up: this thread's segment, and its number of work items
+    scan[0, t] = _hair_setup(
+        phase,
+        first + t,
+        limit,
+        visible,
+        run_segments,
+        runs,
+        seg_curve,
+        seg_last,
+        screen,
+        points,
+        widths,
+        opacity,
+        opacity_per_vertex,
+        strand_ids,
+        seed,
+        clip,
+        depth_row,
+        view,
+        t,
+        su,
+        sop,
+        sid,
+        shash,
+        smeta,
+    )
+    cuda.syncthreads()  # every thread of the block gets here and to every one below
+
+    # ---- inclusive scan of the work items (Hillis-Steele, two rows in turn)
+    src = 0
+    step = 1
+    while step < nthreads:
+        v = scan[src, t]
+        if t >= step:
+            v += scan[src, t - step]
+        scan[1 - src, t] = v
+        cuda.syncthreads()
+        src = 1 - src
+        step *= 2
+    total = scan[src, nthreads - 1]
+
+    # ---- the block's work items, one per thread in turn
+    sw = int(view[V_WIDTH])
+    sh = int(view[V_HEIGHT])
+    persp = view[V_PERSP] > 0.0
+    near = view[V_NEAR]
+    far = view[V_FAR]
+    key_near = 1.0 / near if persp else -near
+    key_far = 1.0 / far if persp else -far
+    kbuffer = phase == 1 or phase == 2  # (the thin ribbons' tent)
+    w = t
+    while w < total:
+        # its segment: the first whose inclusive sum passes w
+        lo = 0
+        hi = nthreads - 1
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if scan[src, mid] > w:
+                hi = mid
+            else:
+                lo = mid + 1
+        s = lo
+        before = scan[src, s - 1] if s > 0 else 0
+        item = w - int(before)  # the segment's work item
+        w += nthreads
+        flags = smeta[1, s]
+        x_major = (flags & F_X_MAJOR) != 0
+        last = (flags & F_LAST) != 0
+        x0 = su[S_X0, s]
+        y0 = su[S_Y0, s]
+        if x_major:
+            lo_v, hi_v = 0, sh
+            uu0, vv0 = x0, y0
+        else:
+            lo_v, hi_v = 0, sw
+            uu0, vv0 = y0, x0
+        slope = su[S_SLOPE, s]
+        if (flags & F_THIN) != 0:
+            # thin ribbon: one sample of a column (alpha to coverage, analytic) or one of the tent's
+            # two across the nearest rows (k-buffer, Wu: work items (column, row))
+            if kbuffer:
+                iu = int(smeta[0, s]) + (item >> 1)
+                q = item & 1
+            else:
+                iu = int(smeta[0, s]) + item
+                q = 0
+            vc = vv0 + (iu + 0.5 - uu0) * slope
+            if kbuffer:
+                r0 = int(math.floor(vc - 0.5))
+                f = vc - 0.5 - r0
+            else:
+                r0 = int(math.floor(vc))
+                f = 0.0
+            iv = r0 + q
+            weight = 1.0 - f if q == 0 else f
+            # (the conditions as hair_kernel's, negated: the same for NaN)
+            if not (iv < lo_v or iv >= hi_v or weight <= 0.0):
+                ix = iu if x_major else iv
+                iy = iv if x_major else iu
+                tt = thin_param(ix, iy, x0, y0, su[S_DX, s], su[S_DY, s], su[S_INV_LEN2, s], last)
+                if not (tt < 0.0):
+                    w0 = su[S_W0, s]
+                    _hair_fragment(
+                        phase,
+                        ix,
+                        iy,
+                        (w0 + tt * (su[S_W1, s] - w0)) * su[S_SPREAD, s] * weight,
+                        tt,
+                        sid[0, s],
+                        sid[1, s],
+                        su[S_Z0, s],
+                        su[S_Z1, s],
+                        su[S_IZ0, s],
+                        su[S_IZ1, s],
+                        su[S_TA, s],
+                        su[S_TB, s],
+                        sop[0, s],
+                        sop[1, s],
+                        opacity_per_vertex,
+                        persp,
+                        key_near,
+                        key_far,
+                        shash[s],
+                        width_px,
+                        n,
+                        n2,
+                        rot_scale,
+                        lut_div,
+                        lut_mod,
+                        id_base,
+                        mesh_buf,
+                        vbuf,
+                        kbuf,
+                        frag_a,
+                        frag_u,
+                        tail,
+                        vertex_rgb,
+                    )
+        else:
+            # wide ribbon: one sample of a column's band (its row r: none past the band's end)
+            rows = int(smeta[2, s])
+            # floor(item / rows) by a float64 division (no 64-bit integer one): item < 2^52, so a
+            # quotient k - 1/rows or more below an integer k never rounds up to k
+            col = int(item / rows)
+            iu = int(smeta[0, s]) + col
+            first_v, last_v = minor_range(iu, vv0, slope, su[S_SPREAD, s], uu0, lo_v, hi_v)
+            iv = first_v + (item - col * rows)
+            if iv <= last_v:
+                ix = iu if x_major else iv
+                iy = iv if x_major else iu
+                alpha, tt = coverage(
+                    ix,
+                    iy,
+                    x0,
+                    y0,
+                    su[S_W0, s],
+                    su[S_W1, s],
+                    su[S_DX, s],
+                    su[S_DY, s],
+                    su[S_INV_LEN2, s],
+                    su[S_NX, s],
+                    su[S_NY, s],
+                    last,
+                    True,
+                )
+                if not (alpha <= 0.0):
+                    _hair_fragment(
+                        phase,
+                        ix,
+                        iy,
+                        alpha,
+                        tt,
+                        sid[0, s],
+                        sid[1, s],
+                        su[S_Z0, s],
+                        su[S_Z1, s],
+                        su[S_IZ0, s],
+                        su[S_IZ1, s],
+                        su[S_TA, s],
+                        su[S_TB, s],
+                        sop[0, s],
+                        sop[1, s],
+                        opacity_per_vertex,
+                        persp,
+                        key_near,
+                        key_far,
+                        shash[s],
+                        width_px,
+                        n,
+                        n2,
+                        rot_scale,
+                        lut_div,
+                        lut_mod,
+                        id_base,
+                        mesh_buf,
+                        vbuf,
+                        kbuf,
+                        frag_a,
+                        frag_u,
+                        tail,
+                        vertex_rgb,
+                    )
+
+
+def hair_launch(slots: int, threads: int, kernel: str | None = None):
+    """The hair raster kernel (``kernel``, default :data:`HAIR_KERNEL`) configured for ``slots`` segment
+    slots (visible runs x run_segments at most): ``hair_kernel`` with blocks of ``threads``, or
+    ``hair_balanced_kernel`` with blocks of min(threads, HAIR_BLOCK). Call it with the kernels'
+    arguments (they take the same)."""
+    which = kernel or HAIR_KERNEL
+    if which == "segment":
+        return hair_kernel[-(-slots // threads), threads]
+    if which != "balanced":
+        raise ValueError(f"hair kernel {which!r}: 'balanced' or 'segment'")
+    block = min(threads, HAIR_BLOCK)
+    return hair_balanced_kernel[-(-slots // block), block]
 
 
 @cuda.jit(device=True)

@@ -10,7 +10,10 @@ move); the automatic camera frames the first frame and stays. A stage without ba
 e.g. ``hairtool interpolate --frames``'s output) is read whole at every frame.
 
 Images are written by a pool of background threads while the next frame renders (the encoders run
-in OpenImageIO's C++, outside the GIL); the report gives per-stage times per frame.
+in OpenImageIO's C++, outside the GIL); the report gives per-stage times per frame. On the GPU a frame's
+render is queued and not waited for: the next frame's reading and guide shapes run on the CPU while
+it renders, and its image (a PNG's 8-bit codes, made on the GPU) is copied out of the page-locked
+read-back buffer while the next frame's passes run.
 """
 
 from __future__ import annotations
@@ -97,6 +100,16 @@ def _posed_points(posed: str, baked, frames: Sequence[float], scene_file: str) -
     return points
 
 
+def _lod_of(baked, guide_points: np.ndarray, eye, levels: dict, settings, choose_lod) -> float:
+    """The (continuous) LOD level of a bake posed at ``guide_points`` seen from ``eye``: by the
+    distance from the eye to the centre of the guides' box, as ``read_scene`` chooses it."""
+    thresholds, num_levels = levels[baked.path]
+    pts = guide_points
+    centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0)) if len(pts) else np.zeros(3)
+    distance = float(np.linalg.norm(centre - np.asarray(eye, dtype=np.float64)))
+    return choose_lod(thresholds, distance, num_levels, settings.lod, settings.lod_blend)
+
+
 def preview_frames(
     scene_path: str | os.PathLike,
     output: str | os.PathLike,
@@ -114,7 +127,9 @@ def preview_frames(
 ) -> dict:
     """Render ``frames`` (USD time codes) of SCENE to the images of :func:`frame_paths`; returns the
     report (``--json``): the files, per-frame stage times (read, interpolate, tessellate, render and
-    its passes, queued write), frames per second of the render and end to end, the device.
+    its passes, queued write), each bake's LOD level (``lod``) and on the GPU where the time went
+    (``gpu``: the render's :class:`~hairtool.preview.gpu.GpuTimings`, the hair's steps in ms), frames
+    per second of the render and end to end, the device.
 
     ``guides``: POSED.usd holding the bake's guide prims in new poses (time samples), as
     ``hairtool interpolate --guides`` takes; without it the stage's own guides at each frame. With
@@ -224,6 +239,7 @@ def preview_frames(
             mesh_stage, mesh_file = posed_stage, posed
             animated = True
     facing = info.get("facing")
+    first_mesh = None  # the meshes at the framing frame, where read
     points0 = {k: v[0] for k, v in points.items()}  # the guides at the framing frame
     if frame0 != frames[0]:
         for b in baked:
@@ -256,26 +272,70 @@ def preview_frames(
     start_all = time.perf_counter()
     render_total = 0.0
     fixed_camera = None
-    if info.get("cameras") and baked and frame0 != frames[0]:
-        # a chunk of a longer range: the automatic camera of the range's first frame
-        shot0 = replace(scene, mesh=read_meshes(mesh_stage, mesh_file, settings.mesh_color, frame0))
+    framing = {}  # bake path -> (level, curves) the automatic camera was framed on
+    if info.get("cameras") and baked:
+        # the automatic camera frames the framing frame's hair (the range's first: every farm chunk
+        # shares it), interpolated at the level the placeholder camera of read_scene chooses; every
+        # frame, the first included, then chooses its LOD from the framed camera
+        mesh0 = first_mesh
+        if mesh0 is None:
+            same = mesh_stage is stage and frame0 == frames[0]  # (read_scene read these meshes)
+            mesh0 = scene.mesh if same else read_meshes(mesh_stage, mesh_file, settings.mesh_color, frame0)
         curves0 = list(curves)
         for b in baked:
             pts = points0[b.path]
-            thresholds, num_levels = levels[b.path]
-            centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0)) if len(pts) else np.zeros(3)
-            level = choose_lod(
-                thresholds, float(np.linalg.norm(centre - scene.camera.position)), num_levels, settings.lod,
-                settings.lod_blend,
-            )  # fmt: skip
-            curves0.append(
-                interpolated_curves(replace(b, guide_points=pts, level=level), interpolators[b.path])
-            )
-        fixed_camera = _framed(shot0, curves0, facing, settings)[0][1]
+            level = _lod_of(b, pts, scene.camera.position, levels, settings, choose_lod)
+            made0 = interpolated_curves(replace(b, guide_points=pts, level=level), interpolators[b.path])
+            framing[b.path] = (level, made0)
+            curves0.append(made0)
+        fixed_camera = _framed(replace(scene, mesh=mesh0), curves0, facing, settings)[0][1]
+
+    def finish(frame) -> None:
+        """Frame ``frame`` rendered (its read-back waited for where it was queued): its image queued
+        to the writers, its report entry."""
+        nonlocal first, render_total
+        index, t, path, times, fb, plan, shot, hair_s, chosen = frame
+        gpu_t = None
+        if hasattr(fb, "result"):  # a PendingFrame: the GPU's read-back, queued (or done meanwhile)
+            gpu_t = fb.timings
+            fb = fb.result()
+            times["render"] += gpu_t.host["wait"] + gpu_t.host["readback"]  # (wherever they ran)
+        render_total += times["render"]
+        if first is None:
+            first = (shot, fb, plan)
+        meta = {**metadata, "hairtool:frame": repr(t), "hairtool:camera": shot.camera.path or "automatic"}
+        t4 = time.perf_counter()
+        if suffix == ".png":
+            pixels = fb.png if fb.png is not None else fb.over(settings.background)
+            pending.append(pool.submit(write_image, path, pixels, metadata=meta, srgb=True))
+        else:
+            channels = ["R", "G", "B", "A"] + [AOV_CHANNELS[a] for a in plan.aovs]
+            pixels = np.concatenate([fb.rgba, *(fb.aovs[a][:, :, None] for a in plan.aovs)], axis=2)
+            pending.append(pool.submit(write_image, path, pixels, metadata=meta, channel_names=channels))
+        times["queue_write"] = time.perf_counter() - t4
+        entry = {
+            "frame": t,
+            "output": str(path),
+            "seconds": {k: round(v, 6) for k, v in times.items()},
+            "passes": {name: round(sec, 6) for name, sec in fb.timings},
+            "counts": {k: fb.counts[k] for k in ("strands", "segments") if k in fb.counts},
+        }
+        if chosen:
+            entry["lod"] = dict(chosen)
+        if gpu_t is not None:  # where the wall time went on the GPU path (docs/preview.md)
+            entry["gpu"] = {"render": gpu_t.to_json()}
+            if hair_s is not None:
+                entry["gpu"]["hair_ms"] = {k: round(1000.0 * v, 4) for k, v in hair_s.items()}
+        per_frame.append(entry)
+        if progress is not None:
+            progress(index + 1, len(frames))
+
+    queued = None  # the frame whose read-back is in flight (finished once the next one is queued)
     try:
         for index, (t, path) in enumerate(zip(frames, paths, strict=True)):
             times: dict[str, float] = {}
             t0 = time.perf_counter()
+            chosen = {}
             if baked:
                 shot = scene
                 if animated and (index or mesh_stage is not stage):
@@ -288,20 +348,17 @@ def preview_frames(
                 times["read"] = time.perf_counter() - t0
                 t1 = time.perf_counter()
                 frame_curves = list(curves)
-                chosen = {}
+                eye = shot.camera.position if fixed_camera is None else fixed_camera.position
                 for b in baked:
                     pts = points[b.path][index]
-                    thresholds, num_levels = levels[b.path]
-                    eye = shot.camera.position if fixed_camera is None else fixed_camera.position
-                    centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0)) if len(pts) else np.zeros(3)
-                    chosen[b.path] = choose_lod(
-                        thresholds, float(np.linalg.norm(centre - eye)), num_levels, settings.lod,
-                        settings.lod_blend,
-                    )  # fmt: skip
-                    if device_hair is None or (fixed_camera is None and info.get("cameras")):
-                        # the CPU's curves (on the GPU path: the first frame's, for the framing)
-                        level_b = replace(b, guide_points=pts, level=chosen[b.path])
-                        frame_curves.append(interpolated_curves(level_b, interpolators[b.path]))
+                    chosen[b.path] = _lod_of(b, pts, eye, levels, settings, choose_lod)
+                    if device_hair is None:  # the CPU's curves (the framing's where they are these)
+                        framed = framing.get(b.path)
+                        if index == 0 and frame0 == frames[0] and framed and framed[0] == chosen[b.path]:
+                            frame_curves.append(framed[1])
+                        else:
+                            level_b = replace(b, guide_points=pts, level=chosen[b.path])
+                            frame_curves.append(interpolated_curves(level_b, interpolators[b.path]))
                 times["interpolate"] = time.perf_counter() - t1
             else:
                 shot, frame_curves, _ = read_scene(
@@ -314,6 +371,7 @@ def preview_frames(
                     fixed_camera = _framed(shot, frame_curves, facing, settings)[0][1]
                 shot = replace(shot, camera=fixed_camera)
             t2 = time.perf_counter()
+            hair_s = None
             if device_hair is not None:
                 # interpolation and tessellation on the GPU (only the guides' shapes go up)
                 b = baked[0]
@@ -321,8 +379,9 @@ def preview_frames(
                     b, interpolators[b.path], chosen[b.path], points[b.path][index], settings
                 )
                 made = replace(made, source=tuple(info.get("hair_prims", ())), lod=info.get("lod", -1))
-                times["interpolate"] = device_hair.last["pose"] + device_hair.last["setup"]
-                times["tessellate"] = device_hair.last["device"]
+                hair_s = dict(device_hair.last)
+                times["interpolate"] = hair_s["pose"] + hair_s["setup"]
+                times["tessellate"] = hair_s["device"]
             else:
                 made = hair_prims(
                     frame_curves,
@@ -336,35 +395,23 @@ def preview_frames(
             shot = _with_defaults(shot)
             t3 = time.perf_counter()
             plan = plan_render(shot, settings)
-            fb, ran, fallback = render_on(ran, shot, settings, plan)
+            fb, ran, fallback = render_on(ran, shot, settings, plan, png=suffix == ".png", wait=False)
             if fallback:
                 notes.append(fallback)
                 why = fallback
             times["render"] = time.perf_counter() - t3
-            render_total += times["render"]
-            if first is None:
-                first = (shot, fb, plan)
-            meta = {**metadata, "hairtool:frame": repr(t), "hairtool:camera": shot.camera.path or "automatic"}
-            t4 = time.perf_counter()
-            if suffix == ".png":
-                pixels = fb.over(settings.background)
-                pending.append(pool.submit(write_image, path, pixels, metadata=meta, srgb=True))
-            else:
-                channels = ["R", "G", "B", "A"] + [AOV_CHANNELS[a] for a in plan.aovs]
-                pixels = np.concatenate([fb.rgba, *(fb.aovs[a][:, :, None] for a in plan.aovs)], axis=2)
-                pending.append(pool.submit(write_image, path, pixels, metadata=meta, channel_names=channels))
-            times["queue_write"] = time.perf_counter() - t4
-            per_frame.append(
-                {
-                    "frame": t,
-                    "output": str(path),
-                    "seconds": {k: round(v, 6) for k, v in times.items()},
-                    "passes": {name: round(sec, 6) for name, sec in fb.timings},
-                    "counts": {k: fb.counts[k] for k in ("strands", "segments") if k in fb.counts},
-                }
-            )
-            if progress is not None:
-                progress(index + 1, len(frames))
+            if hasattr(fb, "result"):  # (the last frame's copy out, done in there: counted there)
+                times["render"] -= fb.timings.host.get("finish_previous", 0.0)
+            if queued is not None:  # the last frame: its image read back while this one renders
+                finish(queued)
+                queued = None
+            frame = (index, t, path, times, fb, plan, shot, hair_s, chosen)
+            if hasattr(fb, "result"):
+                queued = frame
+            else:  # (the CPU's: done)
+                finish(frame)
+        if queued is not None:
+            finish(queued)
         t5 = time.perf_counter()
         for job in pending:
             job.result()  # a failed write raises here

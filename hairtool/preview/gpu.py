@@ -5,8 +5,10 @@ for both devices) with the kernels of :mod:`hairtool.kernels.cuda_raster`, which
 CPU kernels' own scalar functions (:mod:`hairtool.kernels.cuda_shared`): the same image within the
 tolerances of docs/preview.md ("GPU"). Hair is uploaded once per :class:`~hairtool.preview.scene.HairPrims`
 object and every buffer is kept and reused while the image size stays (a turntable, a notebook or a
-benchmark keeps one renderer); only the image and the AOVs come back. Each pass is timed with CUDA
-events (:attr:`GpuRenderer.last`).
+benchmark keeps one renderer); only the image and the AOVs come back, asynchronously into page-locked
+buffers kept the same way (a PNG's image as its 8-bit codes, encoded on the GPU; ``render(wait=False)``
+gives a :class:`PendingFrame` to finish later). Each pass is timed with CUDA events
+(:attr:`GpuRenderer.last`).
 
 What stays on the host: the small per-view set-up the CPU path does in numpy too (views and light
 cameras, packed lights and material, the triangles cut at the near plane and projected, cached per
@@ -140,6 +142,38 @@ class GpuTimings:
         }
 
 
+def _stream(cuda):
+    """The stream every kernel runs on (the default stream; the simulator has no default_stream:
+    a stream object of its own, every call synchronous)."""
+    default = getattr(cuda, "default_stream", None)
+    return default() if default is not None else cuda.stream()
+
+
+class PendingFrame:
+    """A GPU render whose passes and read-back are queued (``GpuRenderer.render(wait=False)``):
+    :meth:`result` waits for them (once) and returns the
+    :class:`~hairtool.preview.render.Framebuffer`. The renderer calls it itself before its next
+    read-back (which refills the same page-locked buffers): the copy out then overlaps the next
+    render's passes. :attr:`timings` is the render's :class:`GpuTimings` (host ``finish_previous``:
+    the time it spent finishing the render before it)."""
+
+    def __init__(self, finish, timings: GpuTimings) -> None:
+        self._finish = finish
+        self._fb = None
+        self.timings = timings  # (complete once result() has run)
+
+    @property
+    def ready(self) -> bool:
+        """Whether :meth:`result` has run."""
+        return self._fb is not None
+
+    def result(self):
+        if self._fb is None:
+            self._fb = self._finish()
+            self._finish = None
+        return self._fb
+
+
 class GpuRenderer:
     """Renders :class:`~hairtool.preview.scene.PreviewScene` s on the GPU, keeping its buffers.
 
@@ -159,6 +193,15 @@ class GpuRenderer:
         self._hair_static = None
         self._consts: dict[str, object] = {}
         self._tri_cache: dict = {}
+        self._mesh_dev = None  # (mesh, its corner arrays on the device)
+        self._lut: dict = {}
+        self._pinned: dict[str, tuple] = {}
+        self._events: tuple[list, list] = ([], [])  # two sets, renders alternate (see _event)
+        self._event_set = 0
+        self._event_next = 0
+        self._pending: PendingFrame | None = None
+        self._png_table_d = None
+        self.stream = _stream(self.cuda)
         self.last = GpuTimings()
         self.threads = 32 if self.simulated else THREADS
 
@@ -174,16 +217,29 @@ class GpuRenderer:
         self._buffers[name] = (shape, dtype, arr)
         return arr
 
-    def upload(self, name: str, host: np.ndarray):
+    def pinned(self, name: str, shape, dtype) -> np.ndarray:
+        """A page-locked host array kept under ``name`` (reallocated only when its shape or dtype
+        changes): what the read-back copies into, asynchronously, on :attr:`stream`."""
+        shape = tuple(int(s) for s in shape)
+        dtype = np.dtype(dtype)
+        got = self._pinned.get(name)
+        if got is not None and got[0] == shape and got[1] == dtype:
+            return got[2]
+        arr = self.cuda.pinned_array(shape, dtype=dtype)
+        self._pinned[name] = (shape, dtype, arr)
+        return arr
+
+    def upload(self, name: str, host: np.ndarray, *, compare: bool = False):
         """``host`` copied into the kept device array ``name``; an empty array becomes one zero
-        element of its rank (kernels never take empty arrays). Small arrays equal to what was last
-        uploaded under the name are not copied again (a turntable's or a benchmark's frames then
+        element of its rank (kernels never take empty arrays). Small arrays (and any with
+        ``compare``: a mesh, which an animated stage reads again at every frame) equal to what was
+        last uploaded under the name are not copied again (a turntable's or a benchmark's frames then
         upload nothing but what changed)."""
         host = np.ascontiguousarray(host)
         if host.size == 0:
             host = np.zeros((1,) * max(host.ndim, 1), host.dtype)
         dev = self.buffer(name, host.shape, host.dtype)
-        small = host.size <= SMALL_UPLOAD
+        small = compare or host.size <= SMALL_UPLOAD
         last = self._consts.get(name)
         if small and last is not None and last[0] is dev and np.array_equal(last[1], host):
             return dev
@@ -267,28 +323,46 @@ class GpuRenderer:
 
     def _triangles(self, mesh, view, tag: str):
         """(count, tri_screen, corners, normals, colors) on the device of ``mesh`` cut and projected
-        for ``view`` (:func:`~hairtool.preview.render.clip_triangles`), cached per view."""
-        from hairtool.preview.render import clip_triangles
+        for ``view`` (:func:`~hairtool.preview.render.clip_triangles`), cached per view. A view that
+        cuts no triangle uses the mesh's own corner arrays, uploaded once per mesh for every view
+        (the camera's and the lights'): only its projection goes up."""
+        from hairtool.preview.render import clip_triangles, mesh_attributes
 
-        key = (id(mesh), view.width, view.height, view.clip.tobytes(), view.params.tobytes())
+        key = (view.width, view.height, view.clip.tobytes(), view.params.tobytes())
         got = self._tri_cache.get(tag)
         if got is not None and got[0] == key and got[1] is mesh:
             return got[2]
         tri_screen, corners, normals, colors = clip_triangles(mesh, view)
-        out = (
-            len(tri_screen),
-            self.upload(tag + ".screen", tri_screen.astype(np.float64)),
-            self.upload(tag + ".corners", corners),
-            self.upload(tag + ".normals", normals),
-            self.upload(tag + ".colors", colors),
-        )
+        if corners is mesh_attributes(mesh)[0]:  # nothing cut: the mesh's arrays
+            if self._mesh_dev is None or self._mesh_dev[0] is not mesh:
+                names = ("corners", "normals", "colors")
+                attrs = (corners, normals, colors)
+                self._mesh_dev = (
+                    mesh,
+                    tuple(self.upload(f"mesh.{n}", a, compare=True) for n, a in zip(names, attrs)),
+                )
+            attrs_d = self._mesh_dev[1]
+        else:
+            attrs_d = (
+                self.upload(tag + ".corners", corners),
+                self.upload(tag + ".normals", normals),
+                self.upload(tag + ".colors", colors),
+            )
+        out = (len(tri_screen), self.upload(tag + ".screen", tri_screen), *attrs_d)
         self._tri_cache[tag] = (key, mesh, out)
         return out
 
     # ------------------------------------------------------------------------------------ timing
     def _event(self):
-        ev = self.cuda.event()
-        ev.record()
+        """A CUDA event recorded on :attr:`stream` now. Events are kept and reused: two sets, the
+        renders alternating between them (a render's events are read by its :meth:`PendingFrame.result`,
+        which runs at the latest when the next render reads back, before the one after reuses the set)."""
+        events = self._events[self._event_set]
+        if self._event_next == len(events):
+            events.append(self.cuda.event())
+        ev = events[self._event_next]
+        self._event_next += 1
+        ev.record(self.stream)
         return ev
 
     def _ms(self, a, b) -> float:
@@ -304,21 +378,30 @@ class GpuRenderer:
         plan: Plan | None = None,
         *,
         keep_shadow_maps: bool = False,
+        png: bool = False,
+        wait: bool = True,
     ):
         """Render ``scene`` with the passes of ``plan`` (default: :func:`plan_render`) on the GPU.
 
         Returns a :class:`~hairtool.preview.render.Framebuffer` whose ``timings`` are each pass's GPU
         time (CUDA events) in seconds. ``keep_shadow_maps``: also copy the shadow maps back (tests).
-        Raises :class:`GpuUnsupported` for a scene it does not take (more than ``MAX_LIGHTS`` lights).
+        ``png``: the image comes back as the PNG's 8-bit codes only (``Framebuffer.png``, made on the
+        GPU: a quarter of the float32 RGBA's bytes; ``rgba`` and ``depth`` are None, the AOVs asked
+        for still come back). ``wait=False``: return a :class:`PendingFrame` as soon as the passes and
+        the read-back are queued; its ``result()`` waits (the caller works on the next frame
+        meanwhile). Raises :class:`GpuUnsupported` for a scene it does not take (more than
+        ``MAX_LIGHTS`` lights).
 
         The host set-up (views, light cameras and PCF parameters, triangles cut at the near plane) is
-        done and uploaded first, so the passes' kernels are launched back to back and only the final
-        read-back waits for the GPU.
+        done and uploaded first, so the passes' kernels are launched back to back; the read-back is
+        copied asynchronously into page-locked buffers kept per size, and only ``result()`` waits.
         """
         from hairtool.preview import render as R
 
         wall0 = time.perf_counter()
         k = self.k
+        self._event_set ^= 1
+        self._event_next = 0
         settings = (settings or PreviewSettings()).validated()
         plan = plan or plan_render(scene, settings)
         width, height = (int(v) for v in scene.resolution)
@@ -383,8 +466,19 @@ class GpuRenderer:
         lights_d = self.upload("lights", lights_packed)
         material_d = self.upload("material", R.pack_material(settings))
         tris = self._triangles(scene.mesh, main_view, "tris") if plan.has("bin") else self._no_triangles()
-        lut = np.arange(max(ws, hs), dtype=np.int64)
-        lut_d = (self.upload(f"lut{n}.div", lut // n), self.upload(f"lut{n}.mod", lut % n))
+        lut_d = self._lut.get((n, max(ws, hs)))
+        if lut_d is None:  # sample -> (pixel, sample in the pixel), per image size
+            lut = np.arange(max(ws, hs), dtype=np.int64)
+            lut_d = self._lut[n, max(ws, hs)] = (
+                self.upload(f"lut{n}.div", lut // n),
+                self.upload(f"lut{n}.mod", lut % n),
+            )
+        if png:  # (uploaded here: an upload once the passes run would wait for them)
+            png_d = (
+                self.upload("png.background", np.asarray(settings.background, np.float32).reshape(3)),
+                self._png_table(),
+            )
+            self.buffer("out.png", (height, width, 3), np.uint8)
         timings.host["setup"] = time.perf_counter() - t
         t = time.perf_counter()
         hd = self.hair_arrays(hair) if hair.num_vertices else self._empty_hair()
@@ -562,43 +656,88 @@ class GpuRenderer:
             end = self._event()
             records.append(_Record(name, start, end, time.perf_counter() - host0))
 
-        # ---- read back the image (and the AOVs asked for); this waits for the GPU
+        # ---- read back the image (the PNG's codes, or float RGBA and depth) and what was asked for,
+        # queued on the stream into page-locked buffers; PendingFrame.result() waits and copies out
         t = time.perf_counter()
-        rgba = self._out["rgba"].copy_to_host()
-        depth = self._out["depth"].copy_to_host()
-        aovs = {}
-        if "depth" in plan.aovs:
-            aovs["depth"] = depth.copy()
-        if "shadow" in plan.aovs:
-            aovs["shadow"] = (
-                self._out["shadow"].copy_to_host()
-                if plan.shadow_lights
-                else np.ones((height, width), np.float32)
-            )
-        maps = {i: smaps[slots[i]].copy_to_host() for i in plan.shadow_lights} if keep_shadow_maps else {}
+        if self._pending is not None:  # the last render's page-locked buffers are refilled below
+            self._pending.result()
+            timings.host["finish_previous"] = time.perf_counter() - t
+        out = self._out
+        copies = {}
+        if png:
+            codes = self.buffer("out.png", (height, width, 3), np.uint8)
+            bx, by = RESOLVE_BLOCK if not self.simulated else (8, 4)
+            k.png_kernel[(-(-width // bx), -(-height // by)), (bx, by)](out["rgba"], *png_d, codes)
+            copies["png"] = codes
+        else:
+            copies["rgba"] = out["rgba"]
+        if not png or "depth" in plan.aovs:
+            copies["depth"] = out["depth"]
+        if "shadow" in plan.aovs and plan.shadow_lights:
+            copies["shadow"] = out["shadow"]
+        if keep_shadow_maps:
+            copies["smaps"] = smaps
         if plan.has("bin"):
-            binned = bufs["counters"].copy_to_host()
-            counts["visible_runs"] = int(binned[0])
-            counts["tile_run_entries"] = int(binned[1])
-        timings.host["readback"] = time.perf_counter() - t
-        records[-1].end.synchronize()
-        for r in records:
-            timings.passes.append((r.name, self._ms(r.start, r.end)))
-            timings.host[r.name] = r.host
-        timings.detail = [(name, self._ms(a, b)) for name, a, b in detail]
-        timings.gpu_ms = self._ms(records[0].start, records[-1].end)
-        timings.wall = time.perf_counter() - wall0
-        self.last = timings
-        return R.Framebuffer(
-            rgba=rgba,
-            depth=depth,
-            plan=plan,
-            timings=[(name, ms / 1000.0) for name, ms in timings.passes],
-            counts=counts,
-            camera=main_view.camera,
-            shadow_maps=maps,
-            aovs=aovs,
-        )
+            copies["counters"] = bufs["counters"]
+        encoded = self._event()
+        for name, dev in copies.items():
+            dev.copy_to_host(self.pinned("read." + name, dev.shape, dev.dtype), stream=self.stream)
+        done = self._event()
+        if png:
+            detail.append(("png", records[-1].end, encoded))
+        detail.append(("readback", encoded, done))
+        timings.host["readback_queue"] = time.perf_counter() - t
+        host_s = time.perf_counter() - wall0
+
+        def finish():
+            t = time.perf_counter()
+            done.synchronize()
+            t_wait = time.perf_counter()
+            # copied out: the page-locked buffers are the next render's
+            got = {name: np.array(self._pinned["read." + name][2]) for name in copies}
+            aovs = {}
+            depth = got.get("depth")
+            if "depth" in plan.aovs:
+                aovs["depth"] = depth.copy()
+            if "shadow" in plan.aovs:
+                aovs["shadow"] = got["shadow"] if plan.shadow_lights else np.ones((height, width), np.float32)
+            maps = {i: got["smaps"][slots[i]] for i in plan.shadow_lights} if keep_shadow_maps else {}
+            if "counters" in got:
+                counts["visible_runs"] = int(got["counters"][0])
+                counts["tile_run_entries"] = int(got["counters"][1])
+            timings.host["wait"] = t_wait - t
+            timings.host["readback"] = time.perf_counter() - t_wait
+            for r in records:
+                timings.passes.append((r.name, self._ms(r.start, r.end)))
+                timings.host[r.name] = r.host
+            timings.detail = [(name, self._ms(a, b)) for name, a, b in detail]
+            timings.gpu_ms = self._ms(records[0].start, records[-1].end)
+            timings.wall = host_s + (time.perf_counter() - t)
+            self.last = timings
+            if self._pending is pending:
+                self._pending = None
+            return R.Framebuffer(
+                rgba=got.get("rgba"),
+                depth=depth,
+                plan=plan,
+                timings=[(name, ms / 1000.0) for name, ms in timings.passes],
+                counts=counts,
+                camera=main_view.camera,
+                shadow_maps=maps,
+                aovs=aovs,
+                png=got.get("png"),
+            )
+
+        pending = self._pending = PendingFrame(finish, timings)
+        return pending.result() if wait else pending
+
+    def _png_table(self):
+        """:func:`hairtool.image.png_thresholds` (sRGB) on the device, uploaded once."""
+        from hairtool.image import png_thresholds
+
+        if self._png_table_d is None:
+            self._png_table_d = self.cuda.to_device(png_thresholds(True))
+        return self._png_table_d
 
     # ------------------------------------------------------------------------------------ helpers
     def _empty_hair(self) -> dict:
@@ -694,9 +833,8 @@ class GpuRenderer:
         prev = c
         for phase in (1, 2) if kbuffer else (3,) if analytic else (0,):
             if hair.num_segments and hd["num_runs"]:
-                self._launch(
-                    k.hair_kernel,
-                    hd["num_runs"] * R.RUN_SEGMENTS,
+                # the load-balanced kernel unless cuda_raster.HAIR_KERNEL says "segment" (same image)
+                k.hair_launch(hd["num_runs"] * R.RUN_SEGMENTS, self.threads)(
                     phase,
                     bufs["counters"],
                     bufs["visible"],
@@ -791,20 +929,31 @@ def default_renderer() -> GpuRenderer:
     return _default
 
 
-def render_gpu(scene: PreviewScene, settings: PreviewSettings | None = None, plan: Plan | None = None):
-    """:func:`hairtool.preview.render.render` on the GPU, with the process's :func:`default_renderer`."""
-    return default_renderer().render(scene, settings, plan)
+def render_gpu(scene: PreviewScene, settings: PreviewSettings | None = None, plan: Plan | None = None, **kw):
+    """:func:`hairtool.preview.render.render` on the GPU, with the process's :func:`default_renderer`
+    (``kw``: :meth:`GpuRenderer.render`'s ``png``, ``wait``)."""
+    return default_renderer().render(scene, settings, plan, **kw)
 
 
-def render_on(device: str, scene: PreviewScene, settings: PreviewSettings, plan: Plan):
+def render_on(
+    device: str,
+    scene: PreviewScene,
+    settings: PreviewSettings,
+    plan: Plan,
+    *,
+    png: bool = False,
+    wait: bool = True,
+):
     """(framebuffer, device that ran, note or None): ``scene`` rendered on ``device`` ("cpu" or
     "cuda", from :func:`choose_device`); a scene the GPU renderer does not take is rendered on the CPU
-    with a ``warning:`` note saying why."""
+    with a ``warning:`` note saying why. On the GPU ``png`` and ``wait`` are
+    :meth:`GpuRenderer.render`'s (the framebuffer may then be a :class:`PendingFrame`, and hold the
+    PNG's codes instead of float RGBA); the CPU's framebuffer is always finished, float RGBA."""
     from hairtool.preview.render import render
 
     if device == "cuda":
         try:
-            return render_gpu(scene, settings, plan), "cuda", None
+            return render_gpu(scene, settings, plan, png=png, wait=wait), "cuda", None
         except GpuUnsupported as exc:
             if hasattr(scene.hair, "to_host"):  # hair made on the device (gpu_frames.DeviceHair)
                 scene = replace(scene, hair=scene.hair.to_host())

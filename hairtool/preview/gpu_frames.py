@@ -7,10 +7,17 @@ frame's CPU tessellation (:func:`hairtool.preview.render.hair_prims`), the stran
 order (kept for the whole animation: the picture is the same up to ties in depth). Per frame: the
 guides' shapes and frames (a few hundred guides, on the CPU: :meth:`Interpolator.pose_inputs`) go
 up; the children are interpolated (:func:`hairtool.kernels.cuda_geometry.interpolate_kernel`), their
-end points repeated, tessellated with the renderer's samples per span (points, tangents, and the
-widths evaluated with the same basis, as ``hair_prims`` does), and their box reduced (the light views
-frame it), all on the device; :class:`DeviceHair` hands the device arrays to
-:class:`~hairtool.preview.gpu.GpuRenderer`, which uses them where they are. Only the image comes back.
+end points repeated, tessellated with the renderer's samples per span (points and tangents), and
+their box reduced (the light views frame it: six floats come back), all on the device;
+:class:`DeviceHair` hands the device arrays to :class:`~hairtool.preview.gpu.GpuRenderer`, which uses
+them where they are. Only the image comes back.
+
+Widths do not depend on the pose (a child's width at a sample is its root width x its width scale x
+the taper profile): a whole LOD level's tessellated widths are the first frame's CPU widths
+(``hair_prims``' own), uploaded once per level. A frame between two levels (continuous LOD) scales
+the level's widths at unit multiplier, per strand, by the blend's multipliers
+(:func:`~hairtool.kernels.cuda_geometry.scale_widths_kernel`, float32), uploaded only when the blend
+changes.
 """
 
 from __future__ import annotations
@@ -78,22 +85,22 @@ class _Level:
         unordered = hair_prims([curves0], settings, spatial_order=False)
         order = spatial_order(unordered)
         self.children = plan.children[order]
-        mult = plan.width_multiplier[order]
-        curves0 = Curves(
-            points=curves0.points,
+        self.multiplier = plan.width_multiplier[order]
+        # the first frame's curves in the strand order: its widths are every frame's (whole level)
+        self.curves0 = Curves(
+            points=np.ascontiguousarray(points0[order].reshape(-1, 3)[index], dtype=np.float32),
             counts=counts,
             basis=curves0.basis,
-            widths=curves0.widths,
+            widths=np.ascontiguousarray(widths0[order].reshape(-1)[index], dtype=np.float32),
             primvars=level_primvars(bake, self.children),
         )
-        self.static = hair_prims([curves0], settings, spatial_order=False)  # strand order: self.children
+        self.static = hair_prims([self.curves0], settings, spatial_order=False)  # strands: self.children
         # the device set-up
-        rows = interpolator.child_inputs(s, self.children, 1.0)
+        rows = interpolator.child_inputs(s, self.children, self.multiplier)
         self.order = order
-        self.width_base = rows["width_scale"].copy()  # times a blended LOD's multipliers per frame
-        rows["width_scale"] = np.ascontiguousarray(self.width_base * mult, self.width_base.dtype)
         self.rows = {name: g.upload(f"frames.{baked.path}.{level}.{name}", a) for name, a in rows.items()}
         self.n = n
+        self.index_host = index
         self.index = g.upload(f"frames.{baked.path}.{level}.index", index.astype(np.int64))
         curve_offsets = np.zeros(n + 1, np.int64)
         np.cumsum(counts, out=curve_offsets[1:])
@@ -105,26 +112,59 @@ class _Level:
         np.cumsum(out_counts, out=out_offsets[1:])
         assert np.array_equal(out_offsets, self.static.offsets)
         self.total = int(out_offsets[-1])
-        self.num_points = int(curve_offsets[-1])
+        self.per_curve = int(out_counts[0]) if n else 0  # (every child has s points: one layout)
+        assert (out_counts == self.per_curve).all()
         tag = f"frames.{baked.path}.{level}"
+        self.widths = g.upload(tag + ".widths", self.static.widths)
+        self.interpolator, self.settings, self.guide_points = interpolator, settings, guide_points
+        self.unit_widths = None  # at unit multiplier, for blended frames (made at the first one)
+        self.blend = None  # (level, its widths on the device) of the last blended frame
+        self.num_points = int(curve_offsets[-1])
         self.curve_offsets = g.upload(tag + ".curve_offsets", curve_offsets)
         self.basis = g.upload(tag + ".basis", basis)
         self.out_offsets = g.upload(tag + ".out_offsets", out_offsets)
         self.k = k
-        self.tables = {}
-        for dt in (np.float32, np.float64):
-            w, dw = geometry.basis_tables(k, dt)
-            zeros = np.zeros((n, 3), dt)
-            fallback = np.tile(np.asarray(geometry.DEFAULT_FALLBACK_TANGENT, dt), (n, 1))
-            name = np.dtype(dt).name
-            self.tables[dt] = (
-                g.upload(f"{tag}.w.{name}", np.ascontiguousarray(w)),
-                g.upload(f"{tag}.dw.{name}", np.ascontiguousarray(dw)),
-                g.upload(f"{tag}.fallback.{name}", fallback),
-                g.upload(f"{tag}.zeros.{name}", zeros),
-                g.upload(f"{tag}.consts.{name}", geometry._consts(np.dtype(dt))),
-            )
+        dt = np.dtype(np.float32)
+        w, dw = geometry.basis_tables(k, dt)
+        zeros = np.zeros((n, 3), dt)
+        fallback = np.tile(np.asarray(geometry.DEFAULT_FALLBACK_TANGENT, dt), (n, 1))
+        self.tables = (
+            g.upload(f"{tag}.w", np.ascontiguousarray(w)),
+            g.upload(f"{tag}.dw", np.ascontiguousarray(dw)),
+            g.upload(f"{tag}.fallback", fallback),
+            g.upload(f"{tag}.zeros", zeros),
+            g.upload(f"{tag}.consts", geometry._consts(dt)),
+        )
+        self.box_start = g.upload(tag + ".box_start", np.array([np.inf] * 3 + [-np.inf] * 3, np.float32))
         self.tag = tag
+
+    def blended_widths(self, frames, bake, level: float):
+        """The widths (device, float32) at a level between two (continuous LOD): the unit-multiplier
+        widths (the CPU's, made once) scaled per strand by the blend's multipliers."""
+        from hairtool.curves import Curves
+        from hairtool.lod import blend_plan
+        from hairtool.preview.render import hair_prims
+
+        if self.blend is not None and self.blend[0] == level:
+            return self.blend[1]
+        g = frames.gpu
+        if self.unit_widths is None:
+            _, unit = self.interpolator(
+                self.guide_points, num_samples=self.samples, children=self.children, width_multiplier=1.0
+            )
+            c0 = self.curves0
+            widths = np.ascontiguousarray(unit.reshape(-1)[self.index_host], dtype=np.float32)
+            curves = Curves(points=c0.points, counts=c0.counts, basis=c0.basis, widths=widths)
+            unit_prims = hair_prims([curves], self.settings, spatial_order=False)
+            self.unit_widths = g.upload(self.tag + ".unit_widths", unit_prims.widths)
+        mult = blend_plan(bake, bake.recipe, level).width_multiplier[self.order]
+        mult_d = g.upload(self.tag + ".blend_multiplier", np.ascontiguousarray(mult, np.float32))
+        out = g.buffer(self.tag + ".blend_widths", (self.total,), np.float32)
+        frames._launch(
+            frames.k.scale_widths_kernel, self.total, self.unit_widths, mult_d, self.per_curve, out
+        )
+        self.blend = (level, out)
+        return out
 
 
 class GpuFrames:
@@ -145,7 +185,13 @@ class GpuFrames:
             kernel[-(-int(count) // threads), threads](*args)
 
     def hair(self, baked, interpolator, level: float, guide_points, settings) -> DeviceHair:
-        """The hair of one bake at one pose (``guide_points`` (P, 3), the baked guides' points)."""
+        """The hair of one bake at one pose (``guide_points`` (P, 3), the baked guides' points).
+
+        :attr:`last` gets the host seconds of its steps: ``setup`` (a level's first frame),
+        ``pose_cpu`` (the guides' shapes on the CPU, while the GPU may still render the last frame),
+        ``wait_previous`` (for the work queued before: uploads wait for it), ``upload``, ``launch``
+        (the kernels queued), ``wait`` (until the box is back); ``pose`` (shapes and upload) and
+        ``device`` (the waits and launches) are the report's ``interpolate`` and ``tessellate``."""
         g, k = self.gpu, self.k
         key = (baked.path, int(level), settings.samples_per_span)
         t0 = time.perf_counter()
@@ -154,57 +200,61 @@ class GpuFrames:
             lv = self._levels[key] = _Level(self, baked, interpolator, int(level), guide_points, settings)
         t1 = time.perf_counter()
         pose = interpolator.pose_inputs(guide_points, lv.samples)
+        t_pose = time.perf_counter()
+        g.stream.synchronize()  # the work queued before (the last frame's render): uploads wait for it
+        t_prev = time.perf_counter()
         args = {}
         for name, value in pose.items():
             if not np.isscalar(value):
                 value = g.upload(f"{lv.tag}.pose.{name}", np.ascontiguousarray(value))
             args[name] = value
         args.update(lv.rows)
-        if float(level) > int(level):  # continuous LOD between two levels: this frame's widths
-            from hairtool.lod import blend_plan
-
-            mult = blend_plan(baked.bake, baked.bake.recipe, float(level)).width_multiplier[lv.order]
-            blended = np.ascontiguousarray(lv.width_base * mult, lv.width_base.dtype)
-            args["width_scale"] = g.upload(f"{lv.tag}.width_blend", blended)
         t2 = time.perf_counter()
         from hairtool.interpolate import Interpolator
 
         s = lv.samples
         child_p = g.buffer(lv.tag + ".child_points", (lv.n, s, 3), np.float32)
-        child_w = g.buffer(lv.tag + ".child_widths", (lv.n, s), np.float32)
+        child_w = g.buffer(lv.tag + ".child_widths", (lv.n, s), np.float32)  # (unused: lv.widths)
         ordered = [args[name] for name in Interpolator.KERNEL_ARGS]
         self._launch(k.interpolate_kernel, lv.n * s, *ordered, child_p, child_w)
-        # the pinned ends repeated: the curves' control points and widths
+        # the pinned ends repeated: the curves' control points
         cpts = g.buffer(lv.tag + ".curve_points", (lv.num_points, 3), np.float32)
-        cw = g.buffer(lv.tag + ".curve_widths", (lv.num_points, 3), np.float64)
         self._launch(k.gather_rows_kernel, lv.num_points, child_p.reshape(lv.n * s, 3), lv.index, cpts)
-        self._launch(k.widths_rows_kernel, lv.num_points, child_w.reshape(lv.n * s), lv.index, cw)
-        # tessellation: points and tangents (float32), and the widths with the same basis (float64)
+        # tessellation: points and tangents
         points = g.buffer(lv.tag + ".points", (lv.total, 3), np.float32)
         tangents = g.buffer(lv.tag + ".tangents", (lv.total, 3), np.float32)
-        w32, dw32, fb32, z32, c32 = lv.tables[np.float32]
+        w, dw, fallback, zeros, consts = lv.tables
         self._launch(
-            k.tessellate_points_kernel, lv.n, cpts, lv.curve_offsets, lv.basis, lv.out_offsets, w32, dw32,
-            lv.k, False, False, fb32, z32, z32, c32, points, tangents,
+            k.tessellate_points_kernel, lv.n, cpts, lv.curve_offsets, lv.basis, lv.out_offsets, w, dw,
+            lv.k, False, False, fallback, zeros, zeros, consts, points, tangents,
         )  # fmt: skip
-        wpts = g.buffer(lv.tag + ".width_samples", (lv.total, 3), np.float64)
-        wtan = g.buffer(lv.tag + ".width_tangents", (lv.total, 3), np.float64)
-        w64, dw64, fb64, z64, c64 = lv.tables[np.float64]
-        self._launch(
-            k.tessellate_points_kernel, lv.n, cw, lv.curve_offsets, lv.basis, lv.out_offsets, w64, dw64,
-            lv.k, False, False, fb64, z64, z64, c64, wpts, wtan,
-        )  # fmt: skip
-        widths = g.buffer(lv.tag + ".widths", (lv.total,), np.float32)
-        self._launch(k.clamp_widths_kernel, lv.total, wpts, widths)
+        # widths: the level's (pose-independent), or scaled for a blend between two levels
+        widths = lv.widths
+        if float(level) > int(level):
+            widths = lv.blended_widths(self, baked.bake, float(level))
+        # the box of the points, reduced on the device; six floats come back
         box = g.buffer(lv.tag + ".box", (6,), np.float32)
-        box.copy_to_device(np.array([np.inf] * 3 + [-np.inf] * 3, np.float32))
+        box.copy_to_device(lv.box_start, stream=g.stream)
         per_block = 32 if g.simulated else k.BOUNDS_BLOCK
         blocks = -(-lv.total // per_block)
         if blocks:
             k.bounds_kernel[blocks, per_block](points, box)
-        b = box.copy_to_host().astype(np.float64)
+        box_host = g.pinned(lv.tag + ".box", (6,), np.float32)
+        box.copy_to_host(box_host, stream=g.stream)
         t3 = time.perf_counter()
-        self.last = {"setup": t1 - t0, "pose": t2 - t1, "device": t3 - t2}
+        g.stream.synchronize()
+        b = box_host.astype(np.float64)
+        t4 = time.perf_counter()
+        self.last = {
+            "setup": t1 - t0,
+            "pose": (t_pose - t1) + (t2 - t_prev),  # (the CPU's shapes, and their upload)
+            "device": (t_prev - t_pose) + (t4 - t2),  # (the waits, and the kernels queued)
+            "pose_cpu": t_pose - t1,
+            "wait_previous": t_prev - t_pose,
+            "upload": t2 - t_prev,
+            "launch": t3 - t2,
+            "wait": t4 - t3,
+        }
         return DeviceHair(
             **{f: getattr(lv.static, f) for f in ("offsets", "colors", "opacity", "strand_ids")},
             points=points,

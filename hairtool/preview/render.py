@@ -15,6 +15,7 @@ import contextlib
 import math
 import os
 import time
+import weakref
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -584,18 +585,43 @@ def tile_order(num_tiles: int) -> np.ndarray:
     return np.arange(num_tiles, dtype=np.int64)
 
 
+_mesh_attributes: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def mesh_attributes(mesh: Mesh) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(corners, unit normals, colors) (F, 3, 3) float32 of ``mesh``: what :func:`clip_triangles`
+    returns for a view that cuts no triangle (the same bits), made once per mesh object and the same
+    array objects every time (the GPU renderer uploads them once per mesh, for every view)."""
+    got = _mesh_attributes.get(mesh)
+    if got is None:
+        normals = mesh.normals.astype(np.float64)
+        length = np.linalg.norm(normals, axis=2, keepdims=True)
+        normals = np.where(length > 0, normals / np.where(length > 0, length, 1.0), 0.0)
+        got = _mesh_attributes[mesh] = (
+            np.ascontiguousarray(mesh.corners, dtype=np.float32),
+            np.ascontiguousarray(normals, dtype=np.float32),
+            np.ascontiguousarray(mesh.colors, dtype=np.float32),
+        )
+    return got
+
+
 def clip_triangles(mesh: Mesh, view: View) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Triangles of ``mesh`` cut at the view's near plane and projected.
 
     Returns (tri_screen (F', 3, 3) float64 sample x, y, depth; corners, normals, colors (F', 3, 3)
     float32): a triangle with one corner behind the near plane becomes two, with two behind one,
-    with three behind none; corner attributes are interpolated at the cuts.
+    with three behind none; corner attributes are interpolated at the cuts. Where the view cuts no
+    triangle (every corner in front of the near plane, the usual case) the corner attributes are
+    :func:`mesh_attributes`' arrays (made once per mesh) and only the projection is computed.
     """
     corners = mesh.corners.astype(np.float64)
-    attrs = np.concatenate([corners, mesh.normals, mesh.colors], axis=2)  # (F, 3, 9)
     near = view.params[_raster.V_NEAR]
     depth = -(corners @ view.depth_row[:3] + view.depth_row[3])
     inside = depth >= near
+    if inside.all():  # nothing cut: the mesh's own attributes (the general path's bits)
+        attrs = mesh_attributes(mesh)
+        return _project_corners(corners, view, near), *attrs
+    attrs = np.concatenate([corners, mesh.normals, mesh.colors], axis=2)  # (F, 3, 9)
     n_in = inside.sum(axis=1)
     keep = [attrs[n_in == 3]]
     for f in np.flatnonzero((n_in > 0) & (n_in < 3)):
@@ -610,23 +636,29 @@ def clip_triangles(mesh: Mesh, view: View) -> tuple[np.ndarray, np.ndarray, np.n
         for k in range(1, len(poly) - 1):
             keep.append(np.stack([poly[0], poly[k], poly[k + 1]])[None])
     tris = np.concatenate(keep) if keep else np.zeros((0, 3, 9))
-    pts = tris[:, :, :3].reshape(-1, 3)
+    normals = tris[:, :, 3:6]
+    length = np.linalg.norm(normals, axis=2, keepdims=True)
+    normals = np.where(length > 0, normals / np.where(length > 0, length, 1.0), 0.0)
+    as32 = lambda a: np.ascontiguousarray(a, dtype=np.float32)  # noqa: E731
+    return (
+        _project_corners(tris[:, :, :3], view, near),
+        as32(tris[:, :, :3]),
+        as32(normals),
+        as32(tris[:, :, 6:9]),
+    )
+
+
+def _project_corners(corners: np.ndarray, view: View, near: float) -> np.ndarray:
+    """(F, 3, 3) float64 sample x, y and depth (at least ``near``) of corners (F, 3, 3) float64 in
+    front of the near plane."""
+    pts = corners.reshape(-1, 3)
     homo = np.concatenate([pts, np.ones((len(pts), 1))], axis=1) @ view.clip.T
     w = np.where(homo[:, 3] > 0, homo[:, 3], 1e-300)
     screen = np.empty((len(pts), 3))
     screen[:, 0] = (homo[:, 0] / w + 1.0) * 0.5 * view.width
     screen[:, 1] = (1.0 - homo[:, 1] / w) * 0.5 * view.height
     screen[:, 2] = np.maximum(-(pts @ view.depth_row[:3] + view.depth_row[3]), near)
-    normals = tris[:, :, 3:6]
-    length = np.linalg.norm(normals, axis=2, keepdims=True)
-    normals = np.where(length > 0, normals / np.where(length > 0, length, 1.0), 0.0)
-    as32 = lambda a: np.ascontiguousarray(a, dtype=np.float32)  # noqa: E731
-    return (
-        np.ascontiguousarray(screen.reshape(-1, 3, 3)),
-        as32(tris[:, :, :3]),
-        as32(normals),
-        as32(tris[:, :, 6:9]),
-    )
+    return np.ascontiguousarray(screen.reshape(-1, 3, 3))
 
 
 def pack_lights(lights: Sequence[Light], slots: dict[int, int], exposure: float) -> np.ndarray:
@@ -707,16 +739,21 @@ class Framebuffer:
         aovs: {"depth": (H, W) float32 view depth (+inf empty), "shadow": (H, W) float32 visibility
             of the front-most sample from the first shadow-casting light (1 where empty or without
             one)}, the ones the plan asked for.
+        png: (H, W, 3) uint8 the PNG's codes of :meth:`over` the settings' background
+            (:func:`hairtool.image.png_codes`, sRGB), where the render was asked for them
+            (``GpuRenderer.render(png=True)`` makes them on the GPU and reads back only them: rgba and
+            depth are then None), else None.
     """
 
-    rgba: np.ndarray
-    depth: np.ndarray
+    rgba: np.ndarray | None
+    depth: np.ndarray | None
     plan: Plan
     timings: list[tuple[str, float]] = field(default_factory=list)
     counts: dict = field(default_factory=dict)
     camera: Camera | None = None
     shadow_maps: dict = field(default_factory=dict)
     aovs: dict = field(default_factory=dict)
+    png: np.ndarray | None = None
 
     def over(self, background) -> np.ndarray:
         """(H, W, 3) float32 colour composited over a constant linear ``background``."""
