@@ -86,13 +86,16 @@ NUM_E = 5
 #: Lengths below this (metres) count as zero when normalizing (every divisor stays a normal float).
 TINY = 1e-15
 
+#: fastmath flags that keep IEEE semantics for NaN/inf and comparisons (no 'nnan', 'ninf', 'afn').
+FASTMATH = {"contract", "arcp", "nsz"}
+
 
 @njit(cache=True, nogil=True, inline="always")
 def norm3(x, y, z):
     return math.sqrt(x * x + y * y + z * z)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, fastmath=FASTMATH)
 def unit_or(x, y, z, fx, fy, fz):
     """(x, y, z) normalized, or the fallback (fx, fy, fz) where it is shorter than TINY."""
     n = math.sqrt(x * x + y * y + z * z)
@@ -117,7 +120,7 @@ def perpendicular(ux, uy, uz):
     return px / n, py / n, pz / n
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, fastmath=FASTMATH)
 def transport(tx, ty, tz, nx, ny, nz, ux, uy, uz):
     """The normal n of a frame with tangent t carried by the minimal rotation onto the tangent u (unit
     vectors); an exactly reversed tangent keeps n. Returns a unit normal orthogonal to u."""
@@ -639,14 +642,12 @@ def strand_rest(rest, a, n, density_area, out_len, out_mass, out_ploc, out_frame
 #: diagonal block's 3, and the 2x2 couplings to the next two groups); :func:`stretch_solve` uses 2.
 BLK = 11
 
-#: fastmath flags that keep IEEE semantics for NaN/inf and comparisons (no 'nnan', 'ninf', 'afn').
-FASTMATH = {"contract", "arcp", "nsz"}
 
 #: Largest turn (radians, as |dx_k+1 - dx_k| / L_k) of a segment in one iteration (the trust region).
 MAX_TURN = 0.5
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, fastmath=FASTMATH)
 def chain_rows(x, w, n, rest_len, ploc, alpha_s_t, abend_t, lam, t0x, t0y, t0z, n0x, n0y, n0z, J, C, at):
     """The chain's constraints at the current positions x (n, 3): for every segment k (0 .. n - 2) the
     rows 3k (stretch: |x_k+1 - x_k| - L_k) and 3k + 1, 3k + 2 (bending at point k: L_k q_a . t_k, with
@@ -712,7 +713,7 @@ def chain_rows(x, w, n, rest_len, ploc, alpha_s_t, abend_t, lam, t0x, t0y, t0z, 
         l0 = l1
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, fastmath=FASTMATH)
 def stretch_rows(x, w, n, rest_len, alpha_s_t, t0x, t0y, t0z, J, C, at, lam):
     """Only the stretch rows of :func:`chain_rows` (rows 3k), the same values: after the bending solve
     the bending rows are not needed again in the iteration. Returns the rows' largest XPBD residual
@@ -1016,7 +1017,7 @@ def stretch_solve(x, w, n, J, C, at, lam, band, rhs):
         x[k + 1, 2] += b * J[r, 8]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, fastmath=FASTMATH)
 def stretch_sweep(x, w, n, rest_len, lam, alpha_s_t, t0x, t0y, t0z):
     """One Gauss-Seidel sweep, root to tip, of the stretch constraints, each solved exactly on its own
     (the XPBD update of one distance: dlambda = (-C - alpha~ lambda) / (w_k + w_k+1 + alpha~) along the
@@ -1057,7 +1058,7 @@ STRETCH_TOL = 1e-7
 FTL_TOL = 1e-4
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, fastmath=FASTMATH)
 def chain_iteration(
     x, w, n, rest_len, ploc, alpha_s_t, abend_t, lam, frame, J, C, at, band, rhs, dx, wj, xs, ls
 ):
