@@ -16,6 +16,7 @@ from __future__ import annotations
 import os
 import time
 import traceback
+import zlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -412,13 +413,54 @@ def bake_many(
 # ------------------------------------------------------------------------------ preview frames
 
 
+def worker_gpu(name, count: int) -> int:
+    """The GPU (0 .. count - 1) a Dask worker of this ``name`` takes on a host that has ``count``: a
+    LocalCluster's workers are named 0, 1, ..., so they take the GPUs in turn; any other name by a
+    stable hash of it (the same worker always takes the same GPU)."""
+    if count <= 1:
+        return 0
+    if isinstance(name, int) or (isinstance(name, str) and name.isdigit()):
+        return int(name) % count
+    return zlib.crc32(str(name).encode()) % count
+
+
+def _select_worker_gpu(device: str) -> dict | None:
+    """On a Dask worker of a host with several GPUs, make this process use :func:`worker_gpu`'s
+    (``numba.cuda.select_device``, before the renderer makes its context), unless the device asked
+    for is the CPU or ``CUDA_VISIBLE_DEVICES`` already gives the process one GPU. Returns what it
+    chose (for the chunk's report), or None where it chose nothing."""
+    if device == "cpu":
+        return None
+    try:
+        from distributed import get_worker
+
+        name = get_worker().name
+    except (ImportError, ValueError):
+        return None  # not on a Dask worker
+    from hairtool.preview.gpu import cuda_status
+
+    if not cuda_status()[0] or os.environ.get("NUMBA_ENABLE_CUDASIM") == "1":
+        return None
+    from hairtool.kernels.cuda_shared import import_cuda
+
+    cuda = import_cuda()
+    count = len(cuda.gpus)
+    if count <= 1:
+        return None
+    index = worker_gpu(name, count)
+    cuda.select_device(index)
+    return {"worker": str(name), "gpu": index, "gpus": count}
+
+
 def _preview_task(scene: str, output: str, frames: tuple, first: float, options: dict) -> dict:
-    """Render one chunk of ``preview --frames`` (on the worker: its own GPU where it has one, with
-    ``device`` auto), the automatic camera framed on the range's first frame."""
+    """Render one chunk of ``preview --frames`` (on the worker: its own GPU where its host has
+    several, :func:`worker_gpu`, with ``device`` auto or cuda), the automatic camera framed on the
+    range's first frame."""
     from hairtool import api
 
+    chose = _select_worker_gpu(str(options.get("device", "auto")))
     report = api.preview_frames(scene, output, list(frames), framing_frame=first, **options)
-    return {"pid": os.getpid(), **report}
+    return {"pid": os.getpid(), "gpu": chose, **report}
 
 
 def preview_frames(
@@ -498,6 +540,7 @@ def preview_frames(
                 "frames": [pieces[i][0], pieces[i][-1]],
                 "pid": results[i]["pid"],
                 "device": results[i]["device"],
+                "gpu": results[i].get("gpu"),
                 "seconds": results[i]["timings"]["frames"],
             }
             for i in sorted(results)

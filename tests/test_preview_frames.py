@@ -224,6 +224,21 @@ def test_farm_chunks_write_the_same_frames_as_one_run(head_turn, cli, tmp_path):
     report = json.loads(r.stdout)
     assert report["workers"] == 2 and [c["frames"] for c in report["chunks"]] == [[1, 3], [4, 5]]
     assert _png_bytes(report["output"]) == want
+    assert all(c["gpu"] is None for c in report["chunks"])  # --device cpu: no GPU chosen
+
+
+def test_farm_workers_take_the_gpus_in_turn():
+    """farm.worker_gpu: a LocalCluster's workers 0, 1, 2, ... take a host's GPUs in turn; other names
+    by a stable hash; one GPU (or none) is GPU 0."""
+    from hairtool import farm
+
+    assert [farm.worker_gpu(i, 2) for i in range(5)] == [0, 1, 0, 1, 0]
+    assert [farm.worker_gpu(str(i), 4) for i in range(6)] == [0, 1, 2, 3, 0, 1]
+    assert farm.worker_gpu("tcp://10.0.0.7:4001", 8) == farm.worker_gpu("tcp://10.0.0.7:4001", 8)
+    assert 0 <= farm.worker_gpu("tcp://10.0.0.7:4001", 3) < 3
+    assert farm.worker_gpu(5, 1) == 0 and farm.worker_gpu("w", 0) == 0
+    assert farm._select_worker_gpu("cpu") is None
+    assert farm._select_worker_gpu("cuda") is None  # not on a Dask worker: nothing chosen
 
 
 @pytest.fixture(scope="module")
