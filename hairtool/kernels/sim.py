@@ -740,6 +740,16 @@ def stretch_rows(x, w, n, rest_len, alpha_s_t, t0x, t0y, t0z, J, C, at, lam):
     return worst
 
 
+@njit(cache=True, nogil=True, inline="always", fastmath=FASTMATH)
+def _row_dot(wj, q, first, J, r, m):
+    """sum_j wj[q, first + j] J[r, j], j < m: a weighted row's points from ``first`` (a slot's 3) on
+    against row r's first m entries (the points two rows share), in order."""
+    acc = 0.0
+    for j in range(m):
+        acc += wj[q, first + j] * J[r, j]
+    return acc
+
+
 @njit(cache=True, nogil=True, inline="always")
 def _pivot(sq, d0):
     if not (sq > 1e-12 * d0):
@@ -776,74 +786,22 @@ def bend_solve(x, w, n, rest_len, J, C, at, lam, blk, rhs, dx, wj, max_turn):
         q1 = q0 + 1
         r0 = 3 * k + 1
         r1 = r0 + 1
-        # D
-        blk[g, 0] = (
-            wj[q0, 0] * J[r0, 0]
-            + wj[q0, 1] * J[r0, 1]
-            + wj[q0, 2] * J[r0, 2]
-            + wj[q0, 3] * J[r0, 3]
-            + wj[q0, 4] * J[r0, 4]
-            + wj[q0, 5] * J[r0, 5]
-            + wj[q0, 6] * J[r0, 6]
-            + wj[q0, 7] * J[r0, 7]
-            + wj[q0, 8] * J[r0, 8]
-        )
-        blk[g, 1] = (
-            wj[q0, 0] * J[r1, 0]
-            + wj[q0, 1] * J[r1, 1]
-            + wj[q0, 2] * J[r1, 2]
-            + wj[q0, 3] * J[r1, 3]
-            + wj[q0, 4] * J[r1, 4]
-            + wj[q0, 5] * J[r1, 5]
-            + wj[q0, 6] * J[r1, 6]
-            + wj[q0, 7] * J[r1, 7]
-            + wj[q0, 8] * J[r1, 8]
-        )
-        blk[g, 2] = (
-            wj[q1, 0] * J[r1, 0]
-            + wj[q1, 1] * J[r1, 1]
-            + wj[q1, 2] * J[r1, 2]
-            + wj[q1, 3] * J[r1, 3]
-            + wj[q1, 4] * J[r1, 4]
-            + wj[q1, 5] * J[r1, 5]
-            + wj[q1, 6] * J[r1, 6]
-            + wj[q1, 7] * J[r1, 7]
-            + wj[q1, 8] * J[r1, 8]
-        )
-        # E: rows of g against rows of g + 1 (shared points k, k + 1)
-        if g + 1 < G:
-            s0 = r0 + 3
-            s1 = s0 + 1
-            for a in range(2):
-                q = q0 + a
-                blk[g, 3 + 2 * a] = (
-                    wj[q, 3] * J[s0, 0]
-                    + wj[q, 4] * J[s0, 1]
-                    + wj[q, 5] * J[s0, 2]
-                    + wj[q, 6] * J[s0, 3]
-                    + wj[q, 7] * J[s0, 4]
-                    + wj[q, 8] * J[s0, 5]
-                )
-                blk[g, 4 + 2 * a] = (
-                    wj[q, 3] * J[s1, 0]
-                    + wj[q, 4] * J[s1, 1]
-                    + wj[q, 5] * J[s1, 2]
-                    + wj[q, 6] * J[s1, 3]
-                    + wj[q, 7] * J[s1, 4]
-                    + wj[q, 8] * J[s1, 5]
-                )
-        else:
-            blk[g, 3], blk[g, 4], blk[g, 5], blk[g, 6] = 0.0, 0.0, 0.0, 0.0
-        # F: rows of g against rows of g + 2 (shared point k + 1)
-        if g + 2 < G:
-            s0 = r0 + 6
-            s1 = s0 + 1
-            for a in range(2):
-                q = q0 + a
-                blk[g, 7 + 2 * a] = wj[q, 6] * J[s0, 0] + wj[q, 7] * J[s0, 1] + wj[q, 8] * J[s0, 2]
-                blk[g, 8 + 2 * a] = wj[q, 6] * J[s1, 0] + wj[q, 7] * J[s1, 1] + wj[q, 8] * J[s1, 2]
-        else:
-            blk[g, 7], blk[g, 8], blk[g, 9], blk[g, 10] = 0.0, 0.0, 0.0, 0.0
+        # D, and E: rows of g against rows of g + 1 (shared points k, k + 1), F: against g + 2 (k + 1)
+        blk[g, 0] = _row_dot(wj, q0, 0, J, r0, 9)
+        blk[g, 1] = _row_dot(wj, q0, 0, J, r1, 9)
+        blk[g, 2] = _row_dot(wj, q1, 0, J, r1, 9)
+        for a in range(2):
+            q = q0 + a
+            if g + 1 < G:
+                blk[g, 3 + 2 * a] = _row_dot(wj, q, 3, J, r0 + 3, 6)
+                blk[g, 4 + 2 * a] = _row_dot(wj, q, 3, J, r0 + 4, 6)
+            else:
+                blk[g, 3 + 2 * a], blk[g, 4 + 2 * a] = 0.0, 0.0
+            if g + 2 < G:
+                blk[g, 7 + 2 * a] = _row_dot(wj, q, 6, J, r0 + 6, 3)
+                blk[g, 8 + 2 * a] = _row_dot(wj, q, 6, J, r0 + 7, 3)
+            else:
+                blk[g, 7 + 2 * a], blk[g, 8 + 2 * a] = 0.0, 0.0
         # absent rows and rows of fixed points: identity rows, zero right-hand side
         for a in range(2):
             r = r0 + a
