@@ -206,28 +206,27 @@ class GpuRenderer:
         self.threads = 32 if self.simulated else THREADS
 
     # ------------------------------------------------------------------------------------ memory
-    def buffer(self, name: str, shape, dtype):
-        """A device array kept under ``name`` (reallocated only when its shape or dtype changes)."""
+    @staticmethod
+    def _kept(kept: dict, make, name: str, shape, dtype):
+        """The array ``kept[name]``, made by ``make(shape, dtype=...)`` where it is missing or its
+        shape or dtype changed."""
         shape = tuple(int(s) for s in shape)
         dtype = np.dtype(dtype)
-        got = self._buffers.get(name)
+        got = kept.get(name)
         if got is not None and got[0] == shape and got[1] == dtype:
             return got[2]
-        arr = self.cuda.device_array(shape, dtype=dtype)
-        self._buffers[name] = (shape, dtype, arr)
+        arr = make(shape, dtype=dtype)
+        kept[name] = (shape, dtype, arr)
         return arr
+
+    def buffer(self, name: str, shape, dtype):
+        """A device array kept under ``name`` (reallocated only when its shape or dtype changes)."""
+        return self._kept(self._buffers, self.cuda.device_array, name, shape, dtype)
 
     def pinned(self, name: str, shape, dtype) -> np.ndarray:
         """A page-locked host array kept under ``name`` (reallocated only when its shape or dtype
         changes): what the read-back copies into, asynchronously, on :attr:`stream`."""
-        shape = tuple(int(s) for s in shape)
-        dtype = np.dtype(dtype)
-        got = self._pinned.get(name)
-        if got is not None and got[0] == shape and got[1] == dtype:
-            return got[2]
-        arr = self.cuda.pinned_array(shape, dtype=dtype)
-        self._pinned[name] = (shape, dtype, arr)
-        return arr
+        return self._kept(self._pinned, self.cuda.pinned_array, name, shape, dtype)
 
     def upload(self, name: str, host: np.ndarray, *, compare: bool = False):
         """``host`` copied into the kept device array ``name``; an empty array becomes one zero
