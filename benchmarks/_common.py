@@ -29,6 +29,19 @@ def sample_module():
     return module
 
 
+def meshes_hidden(layer: Path, out: Path) -> Path:
+    """A layer over ``layer`` that makes every Mesh prim invisible (written to ``out``, returned)."""
+    from pxr import Usd, UsdGeom
+
+    stage = Usd.Stage.CreateNew(str(out))
+    stage.GetRootLayer().subLayerPaths.append(str(layer))
+    for prim in stage.Traverse():
+        if prim.IsA(UsdGeom.Mesh):
+            UsdGeom.Imageable(prim).CreateVisibilityAttr().Set(UsdGeom.Tokens.invisible)
+    stage.Save()
+    return out
+
+
 def fresh_process_seconds(code: str) -> float:
     """Wall time of ``code`` run in a fresh Python (includes imports and JIT cache loads)."""
     t = time.perf_counter()

@@ -176,26 +176,13 @@ def breakdown(frames: list[dict]) -> dict:
     }
 
 
-def _meshes_hidden(layer: Path, out: Path) -> Path:
-    """A layer over ``layer`` that makes every Mesh prim invisible."""
-    from pxr import Usd, UsdGeom
-
-    stage = Usd.Stage.CreateNew(str(out))
-    stage.GetRootLayer().subLayerPaths.append(str(layer))
-    for prim in stage.Traverse():
-        if prim.IsA(UsdGeom.Mesh):
-            UsdGeom.Imageable(prim).CreateVisibilityAttr().Set(UsdGeom.Tokens.invisible)
-    stage.Save()
-    return out
-
-
 def head_turn_rows(args) -> dict:
     from hairtool import api
 
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        from _common import sample_module
+        from _common import meshes_hidden, sample_module
 
         make = sample_module()
         make.main(
@@ -208,8 +195,8 @@ def head_turn_rows(args) -> dict:
         scene, posed = tmp / "baked.usdc", tmp / "turn.usda"
         if args.hide_meshes:  # (the simulator runs a Python thread per sample of every triangle)
             scene, posed = (
-                _meshes_hidden(scene, tmp / "scene.usda"),
-                _meshes_hidden(posed, tmp / "posed.usda"),
+                meshes_hidden(scene, tmp / "scene.usda"),
+                meshes_hidden(posed, tmp / "posed.usda"),
             )
         settings = {"resolution": (args.size, args.size)}
         if args.shadow_resolution:

@@ -84,9 +84,10 @@ def record(path: str) -> None:
 def frames_on_the_gpu() -> None:
     """An animation's frames with the children made on the device (hairtool.preview.gpu_frames):
     a small head turn's bake, two frames, its meshes hidden (the simulator is slow on them)."""
+    from _common import meshes_hidden  # (benchmarks/ is on sys.path)
+
     from hairtool import api
     from tests.conftest import sample_module
-    from tests.test_cuda_geometry import _meshes_hidden
 
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -109,8 +110,8 @@ def frames_on_the_gpu() -> None:
             tmp / "baked.usdc",
             overrides={"children.count": 12, "output.points_per_child": 5, "lod": levels},
         )
-        scene = _meshes_hidden(tmp / "baked.usdc", tmp / "scene.usda")
-        posed = _meshes_hidden(tmp / "turn.usda", tmp / "posed.usda")
+        scene = meshes_hidden(tmp / "baked.usdc", tmp / "scene.usda")
+        posed = meshes_hidden(tmp / "turn.usda", tmp / "posed.usda")
         settings = {"resolution": (16, 12), "samples": 1, "shadow_resolution": 16, "samples_per_span": 2}
         api.preview_frames(scene, tmp / "f.#.png", [1, 2], guides=posed, settings=settings, device="cuda")
         # a frame between two LOD levels (continuous LOD: the level's widths scaled per strand)

@@ -193,8 +193,11 @@ def test_frames_on_the_gpu_match_the_cpu_frames(tmp_path):
     small = {"children.count": 12, "output.points_per_child": 5}
     api.bake(tmp_path / "rest.usda", tmp_path / "baked.usdc", overrides=small)
     # the meshes hidden: the simulator runs one Python thread per sample of thousands of triangles
-    scene = _meshes_hidden(tmp_path / "baked.usdc", tmp_path / "scene.usda")
-    posed = _meshes_hidden(tmp_path / "turn.usda", tmp_path / "posed.usda")
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "benchmarks"))
+    from _common import meshes_hidden
+
+    scene = meshes_hidden(tmp_path / "baked.usdc", tmp_path / "scene.usda")
+    posed = meshes_hidden(tmp_path / "turn.usda", tmp_path / "posed.usda")
     settings = {"resolution": (20, 16), "samples": 1, "shadow_resolution": 16, "samples_per_span": 2}
     images = {}
     for device in ("cpu", "cuda"):
@@ -222,19 +225,6 @@ def test_frames_on_the_gpu_match_the_cpu_frames(tmp_path):
         want = png_codes(exr[..., :3] + (1.0 - exr[..., 3:4]) * background)
         got = np.rint(read_image(path) * 255).astype(int)
         assert np.abs(got - want).max() <= (1 if REAL_GPU else 0)
-
-
-def _meshes_hidden(layer, out):
-    """A layer over ``layer`` that makes every Mesh prim invisible."""
-    from pxr import Usd, UsdGeom
-
-    stage = Usd.Stage.CreateNew(str(out))
-    stage.GetRootLayer().subLayerPaths.append(str(layer))
-    for prim in stage.Traverse():
-        if prim.IsA(UsdGeom.Mesh):
-            UsdGeom.Imageable(prim).CreateVisibilityAttr().Set(UsdGeom.Tokens.invisible)
-    stage.Save()
-    return out
 
 
 def test_frame_widths_on_the_gpu_are_the_cpu_widths(tmp_path):
