@@ -145,9 +145,11 @@ KNOBS: dict[str, Knob] = {
             "[[lod]] levels",
             "level 0 (every child at full points); rows go from the coarsest level to level 0",
             "interpolate (of the level's children)",
-            "ribbon area lost",
+            "ribbon area lost to the fewer points",
             "a level trades strands for time by design; with width_scale = 0 the kept strands widen by "
-            "1/fraction, so the area lost is what its fewer points cut off (chords of curls)",
+            "1/fraction. The error is the ribbon area the level's fewer points cut off (chords of curls), "
+            "against the same strands and widths at level 0's points; the second error is the whole "
+            "area against level 0's, signed, which also holds how long the kept strands happen to be",
         ),
         Knob(
             "shadow map resolution",
@@ -942,21 +944,28 @@ def interpolation_knobs(
     samples, _ = round_robin(
         {str(i): _timed_call(level(p), "interpolate") for i, p in enumerate(plans)}, repeat
     )
-    areas = []
-    for plan in plans:
-        pts, widths = level(plan)()
+    def area(pts, widths):
         seg = np.linalg.norm(np.diff(pts, axis=1), axis=2)
-        areas.append(float((0.5 * (widths[:, 1:] + widths[:, :-1]) * seg).sum()))
+        return float((0.5 * (widths[:, 1:] + widths[:, :-1]) * seg).sum())
+
+    areas, same_strands = [], []
+    for plan in plans:
+        areas.append(area(*level(plan)()))
+        # the same strands and widths at level 0's points: what the fewer points alone cut off
+        same_strands.append(area(*level(replace(plan, points=plans[0].points))()))
     for i in reversed(range(len(plans))):  # coarsest first: the error falls toward level 0
         plan = plans[i]
+        whole = 1.0 - areas[i] / areas[0]
         rows.append(
             timed_row(
                 "LOD level",
                 f"{i} ({len(plan.children)} strands x {plan.points} pts)",
                 pass_spread(samples[str(i)], None),
-                1.0 - areas[i] / areas[0],
+                1.0 - areas[i] / same_strands[i],
                 default=i == 0,
                 groom=name,
+                error2=whole,
+                error2_unit="ribbon area lost vs level 0 (signed: which strands are kept is random)",
             )
         )
     return rows
