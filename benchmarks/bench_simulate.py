@@ -7,9 +7,10 @@ Prints one Markdown table. Each size runs in a fresh Python process with an empt
 sphere that turns 90 degrees about the vertical and back over 240 frames at 24 fps; gravity
 (981 cm/s^2), the head sphere and a neck capsule as colliders; centimetres (meters_per_unit 0.01).
 Vertex-iterations = points x frames x substeps x iterations.
-Targets (issue 21, 2-core machine): 166 guides <= 2 s warm, 10k guides <= 60 s warm. The default is one
-substep and one iteration per 24 fps frame (the solve is implicit and exact per strand, see
-``hairtool/kernels/sim.py``); ``Material()``'s own default, 8 x 4, is 32 times the work.
+Targets (issue 21, 2-core machine): 166 guides <= 2 s warm, 10k guides <= 60 s warm. The default is the
+recipe's, 4 substeps x 1 iteration per 24 fps frame (each iteration solves a strand's bending and stretch
+rows together, see ``hairtool/kernels/sim.py``; ``Material()`` has the same default).
+Accuracy against time: ``benchmarks/bench_simulate_accuracy.py``.
 """
 
 from __future__ import annotations

@@ -176,7 +176,7 @@ def twin_stretch(x, w, rl, ploc, alpha_t, abend, t0, n0, lam):
     for _ in range(ks.STRETCH_SWEEPS):
         x, lam = twin_stretch_sweep(x, w, rl, lam, alpha_t, t0)
     res, J, C, at = residual(x, lam)
-    for _ in range(ks.STRETCH_NEWTON):
+    for _ in range(ks.STRETCH_NEWTON if alpha_t > 0.0 else ks.INEXT_NEWTON):
         if res <= ks.STRETCH_TOL:
             break
         xn, ln = twin_chain_solve(x, w, J, C, at, lam, rl, family=0)
@@ -636,7 +636,8 @@ def test_carry_kernel_twin():
 
 def test_dynamics_kernel_twin():
     """The whole dynamics kernel against the numpy twin: gravity, a sphere, a plane, a box mesh, a
-    moving root, hard strands; 3 frames, 2 substeps, 2 iterations."""
+    moving root, hard strands; 3 frames, 2 substeps, 2 iterations; compliant and inextensible (its
+    own count of Newton steps, then follow-the-leader)."""
     strands = hard_strands()
     rest = np.concatenate(strands)
     counts = np.array([len(s) for s in strands])
@@ -654,14 +655,20 @@ def test_dynamics_kernel_twin():
             Collider("mesh", "/m", {"points": mesh_pts, "triangles": mesh_tris}),
         ),
     )
-    mat = Material(
-        substeps=2, iterations=2, radius=0.01, damping=0.3, stretch_compliance=1e-3, shape_stiffness=0.05
-    )
-    res = run(rest, counts, F, 24.0, mat, effects, roots, rot)
-    want, want_v = twin_simulate(rest, counts, roots, rot, 24.0, mat, effects, U)
-    assert np.all(np.isfinite(res.points))
-    np.testing.assert_allclose(res.points, want, rtol=1e-7, atol=1e-8)
-    np.testing.assert_allclose(res.velocities, want_v, rtol=1e-6, atol=1e-5)
+    for compliance in (1e-3, 0.0):
+        mat = Material(
+            substeps=2,
+            iterations=2,
+            radius=0.01,
+            damping=0.3,
+            stretch_compliance=compliance,
+            shape_stiffness=0.05,
+        )
+        res = run(rest, counts, F, 24.0, mat, effects, roots, rot)
+        want, want_v = twin_simulate(rest, counts, roots, rot, 24.0, mat, effects, U)
+        assert np.all(np.isfinite(res.points))
+        np.testing.assert_allclose(res.points, want, rtol=1e-7, atol=1e-8)
+        np.testing.assert_allclose(res.velocities, want_v, rtol=1e-6, atol=1e-5)
     # deterministic: same input, same bytes
     again = run(rest, counts, F, 24.0, mat, effects, roots, rot)
     assert again.points.tobytes() == res.points.tobytes()

@@ -441,6 +441,20 @@ def capsule_distance(prm, k, px, py, pz):
 
 
 @njit(cache=True, nogil=True, inline="always")
+def analytic_contact(kind, cur, k, px, py, pz):
+    """(d, nx, ny, nz, aux) of analytic collider k (not a mesh) at the current substep: the sphere and
+    capsule fast paths, else :func:`analytic_distance`. It reads only the thread's own ``cur``: the
+    kernels call it, not :func:`contact_distance`, for analytic colliders, since every shared array
+    an inlined call takes costs an atomic reference count on each query, contended between threads."""
+    if kind == SPHERE:
+        d, nx, ny, nz = sphere_distance(cur, k, px, py, pz)
+        return d, nx, ny, nz, 0.0
+    if kind == CAPSULE:
+        return capsule_distance(cur, k, px, py, pz)
+    return analytic_distance(kind, cur, k, px, py, pz)
+
+
+@njit(cache=True, nogil=True, inline="always")
 def contact_distance(
     kind,
     k,
@@ -501,12 +515,29 @@ def contact_distance(
     return d, nx, ny, nz, aux, -1, 1.0, 0.0, 0.0
 
 
-@njit(cache=True, nogil=True)
-def collider_motion(
-    kind, k, cur, prv, mesh_pts, mesh_tris, f0, f1, s, s_prev, px, py, pz, aux, t, wa, wb, wc
-):
-    """Displacement over the substep of the collider's surface point under p (its kinematic motion,
-    for friction)."""
+@njit(cache=True, nogil=True, inline="always")
+def mesh_motion(mesh_pts, mesh_tris, f0, f1, s, s_prev, t, wa, wb, wc):
+    """Displacement over the substep of the mesh surface point (triangle t, barycentrics wa, wb, wc)
+    under a point in contact (its kinematic motion, for friction); (0, 0, 0) where t < 0."""
+    if t < 0:
+        return 0.0, 0.0, 0.0
+    dx = 0.0
+    dy = 0.0
+    dz = 0.0
+    ds = s - s_prev
+    for j in range(3):
+        wj = wa if j == 0 else (wb if j == 1 else wc)
+        iv = mesh_tris[t, j]
+        dx += wj * ds * (mesh_pts[f1, iv, 0] - mesh_pts[f0, iv, 0])
+        dy += wj * ds * (mesh_pts[f1, iv, 1] - mesh_pts[f0, iv, 1])
+        dz += wj * ds * (mesh_pts[f1, iv, 2] - mesh_pts[f0, iv, 2])
+    return dx, dy, dz
+
+
+@njit(cache=True, nogil=True, inline="always")
+def collider_motion(kind, k, cur, prv, px, py, pz, aux):
+    """Displacement over the substep of analytic collider k's surface point under p (its kinematic
+    motion, for friction; :func:`mesh_motion` for meshes)."""
     if kind == SPHERE or kind == PLANE:
         return cur[k, 0] - prv[k, 0], cur[k, 1] - prv[k, 1], cur[k, 2] - prv[k, 2]
     if kind == CAPSULE:
@@ -516,20 +547,6 @@ def collider_motion(
             r * (cur[k, 1] - prv[k, 1]) + aux * (cur[k, 4] - prv[k, 4]),
             r * (cur[k, 2] - prv[k, 2]) + aux * (cur[k, 5] - prv[k, 5]),
         )
-    if kind == MESH:
-        if t < 0:
-            return 0.0, 0.0, 0.0
-        dx = 0.0
-        dy = 0.0
-        dz = 0.0
-        ds = s - s_prev
-        for j in range(3):
-            wj = wa if j == 0 else (wb if j == 1 else wc)
-            iv = mesh_tris[t, j]
-            dx += wj * ds * (mesh_pts[f1, iv, 0] - mesh_pts[f0, iv, 0])
-            dy += wj * ds * (mesh_pts[f1, iv, 1] - mesh_pts[f0, iv, 1])
-            dz += wj * ds * (mesh_pts[f1, iv, 2] - mesh_pts[f0, iv, 2])
-        return dx, dy, dz
     # CUBE: local coordinates of p in the current pose, placed by the previous pose
     m00, m01, m02, m10, m11, m12, m20, m21, m22 = (
         cur[k, 0],
@@ -1007,9 +1024,15 @@ def stretch_sweep(x, w, n, rest_len, lam, alpha_s_t, t0x, t0y, t0z):
 #: sweep runs only where a Newton step is rejected).
 STRETCH_SWEEPS = 1
 #: Newton steps of the stretch rows per iteration at most, and the relative residual that ends them:
-#: the stretch of the whole strand is solved to this precision every iteration (a linearized step of a
-#: large move, a substep's fall longer than a segment, leaves a length error the next step removes).
+#: the stretch of a compliant strand is solved to this precision every iteration (a linearized step of
+#: a large move, a substep's fall longer than a segment, leaves a length error the next step removes).
 STRETCH_NEWTON = 3
+#: The same for an inextensible strand, which ends in follow-the-leader where one step leaves more than
+#: FTL_TOL. One step, not three: at the default 4 substeps per 24 fps frame the steps after the first
+#: almost never reached FTL_TOL (99.7 % of iterations ended in follow-the-leader all the same), and with
+#: one the head turn's tips are closer to a 128 x 4 run (RMS 0.097 of the length against 0.117; max
+#: 0.32 against 0.34) for 17 % less time; at 32 x 8 and finer both give the same result.
+INEXT_NEWTON = 1
 STRETCH_TOL = 1e-7
 #: Relative length error left after the Newton steps above which an inextensible strand is put
 #: back to its lengths by follow-the-leader.
@@ -1023,7 +1046,7 @@ def chain_iteration(
     """One iteration of a chain: its bending rows solved together (block banded, :func:`bend_solve`),
     then its stretch rows solved together (tridiagonal, :func:`stretch_solve`) by Newton steps at the
     new positions until their XPBD residual |C + alpha~ lambda| is below STRETCH_TOL of the segment
-    (at most STRETCH_NEWTON); a compliant strand then ends on its balance, an inextensible one whose
+    (at most STRETCH_NEWTON, INEXT_NEWTON for an inextensible strand); a compliant strand then ends on its balance, an inextensible one whose
     residual is still above FTL_TOL gets its lengths back by follow-the-leader (the Newton steps converge
     from small moves; from a substep's move of a large fraction of a segment, as at the default 4
     substeps per 24 fps frame, most iterations end in follow-the-leader: ``stats["length_fallbacks"]``
@@ -1038,7 +1061,7 @@ def chain_iteration(
         stretch_sweep(x, w, n, rest_len, lam, alpha_s_t, t0x, t0y, t0z)
     res = stretch_rows(x, w, n, rest_len, alpha_s_t, t0x, t0y, t0z, J, C, at, lam)
     steps = 0
-    for _ in range(STRETCH_NEWTON):
+    for _ in range(STRETCH_NEWTON if alpha_s_t > 0.0 else INEXT_NEWTON):
         if res <= STRETCH_TOL:
             break
         # a Newton step of the whole chain, kept only where it lowers the residual (else a sweep)
@@ -1298,26 +1321,30 @@ def simulate_part(
                     for k in range(K):
                         kind = col_kind[k]
                         for i in range(n_fixed, n):
-                            d, nx, ny, nz, aux, tri, wa, wb, wc = contact_distance(
-                                kind,
-                                k,
-                                cur,
-                                mesh_pts,
-                                mesh_tris,
-                                col_tris,
-                                col_bvh,
-                                bvh_tris,
-                                bvh_node,
-                                bvh_box,
-                                mesh_stack,
-                                worker,
-                                f - 1,
-                                f,
-                                sf,
-                                x[i, 0],
-                                x[i, 1],
-                                x[i, 2],
-                            )
+                            if kind == MESH:
+                                d, nx, ny, nz, aux, tri, wa, wb, wc = contact_distance(
+                                    kind,
+                                    k,
+                                    cur,
+                                    mesh_pts,
+                                    mesh_tris,
+                                    col_tris,
+                                    col_bvh,
+                                    bvh_tris,
+                                    bvh_node,
+                                    bvh_box,
+                                    mesh_stack,
+                                    worker,
+                                    f - 1,
+                                    f,
+                                    sf,
+                                    x[i, 0],
+                                    x[i, 1],
+                                    x[i, 2],
+                                )
+                            else:
+                                d, nx, ny, nz, aux = analytic_contact(kind, cur, k, x[i, 0], x[i, 1], x[i, 2])
+                                tri, wa, wb, wc = -1, 1.0, 0.0, 0.0
                             n_col += 1
                             if d < margin:
                                 depth = margin - d
@@ -1338,26 +1365,12 @@ def simulate_part(
                         k = contact[i]
                         if k < 0:
                             continue
-                        mx, my, mz = collider_motion(
-                            col_kind[k],
-                            k,
-                            cur,
-                            prv,
-                            mesh_pts,
-                            mesh_tris,
-                            f - 1,
-                            f,
-                            sf,
-                            sp,
-                            x[i, 0],
-                            x[i, 1],
-                            x[i, 2],
-                            caux[i],
-                            ctri[i],
-                            cbary[i, 0],
-                            cbary[i, 1],
-                            cbary[i, 2],
-                        )
+                        if col_kind[k] == MESH:
+                            mx, my, mz = mesh_motion(
+                                mesh_pts, mesh_tris, f - 1, f, sf, sp, ctri[i], cbary[i, 0], cbary[i, 1], cbary[i, 2]
+                            )
+                        else:
+                            mx, my, mz = collider_motion(col_kind[k], k, cur, prv, x[i, 0], x[i, 1], x[i, 2], caux[i])
                         rx = (x[i, 0] - xp[i, 0]) - mx
                         ry = (x[i, 1] - xp[i, 1]) - my
                         rz = (x[i, 2] - xp[i, 2]) - mz
@@ -1377,26 +1390,30 @@ def simulate_part(
                         for i in range(n_fixed, n):
                             if contact[i] < 0:
                                 continue
-                            d, nx, ny, nz, aux, tri, wa, wb, wc = contact_distance(
-                                kind,
-                                k,
-                                cur,
-                                mesh_pts,
-                                mesh_tris,
-                                col_tris,
-                                col_bvh,
-                                bvh_tris,
-                                bvh_node,
-                                bvh_box,
-                                mesh_stack,
-                                worker,
-                                f - 1,
-                                f,
-                                sf,
-                                x[i, 0],
-                                x[i, 1],
-                                x[i, 2],
-                            )
+                            if kind == MESH:
+                                d, nx, ny, nz, aux, tri, wa, wb, wc = contact_distance(
+                                    kind,
+                                    k,
+                                    cur,
+                                    mesh_pts,
+                                    mesh_tris,
+                                    col_tris,
+                                    col_bvh,
+                                    bvh_tris,
+                                    bvh_node,
+                                    bvh_box,
+                                    mesh_stack,
+                                    worker,
+                                    f - 1,
+                                    f,
+                                    sf,
+                                    x[i, 0],
+                                    x[i, 1],
+                                    x[i, 2],
+                                )
+                            else:
+                                d, nx, ny, nz, aux = analytic_contact(kind, cur, k, x[i, 0], x[i, 1], x[i, 2])
+                                tri, wa, wb, wc = -1, 1.0, 0.0, 0.0
                             n_col += 1
                             if d < margin:
                                 x[i, 0] += (margin - d) * nx
@@ -1411,26 +1428,30 @@ def simulate_part(
             for k in range(K):
                 kind = col_kind[k]
                 for i in range(n_fixed, n):
-                    d, nx, ny, nz, aux, tri, wa, wb, wc = contact_distance(
-                        kind,
-                        k,
-                        cur,
-                        mesh_pts,
-                        mesh_tris,
-                        col_tris,
-                        col_bvh,
-                        bvh_tris,
-                        bvh_node,
-                        bvh_box,
-                        mesh_stack,
-                        worker,
-                        f - 1,
-                        f,
-                        1.0,
-                        x[i, 0],
-                        x[i, 1],
-                        x[i, 2],
-                    )
+                    if kind == MESH:
+                        d, nx, ny, nz, aux, tri, wa, wb, wc = contact_distance(
+                            kind,
+                            k,
+                            cur,
+                            mesh_pts,
+                            mesh_tris,
+                            col_tris,
+                            col_bvh,
+                            bvh_tris,
+                            bvh_node,
+                            bvh_box,
+                            mesh_stack,
+                            worker,
+                            f - 1,
+                            f,
+                            1.0,
+                            x[i, 0],
+                            x[i, 1],
+                            x[i, 2],
+                        )
+                    else:
+                        d, nx, ny, nz, aux = analytic_contact(kind, cur, k, x[i, 0], x[i, 1], x[i, 2])
+                        tri, wa, wb, wc = -1, 1.0, 0.0, 0.0
                     if margin - d > pmax:
                         pmax = margin - d
             for i in range(n):
