@@ -266,3 +266,36 @@ def test_frame_widths_on_the_gpu_are_the_cpu_widths(tmp_path):
             np.testing.assert_allclose(got, want, rtol=1e-6, atol=0)
         wants[level] = want
     assert not np.allclose(wants[0.6], wants[0.0])  # (the blend's widths are its own)
+
+
+def test_frame_strand_order_does_not_depend_on_the_first_pose(tmp_path):
+    """The animation's strands are ordered by their roots on the scalp, not by the pose of the frame a
+    process starts at: fragments at exactly the same depth go to the smaller segment id, so an order
+    taken from the first frame made a farm chunk's frames differ from one run's (one pixel by 1/255)."""
+    from hairtool import api
+    from hairtool.preview.gpu_frames import GpuFrames
+    from hairtool.preview.render import make_interpolator, morton_order
+    from hairtool.preview.scene import PreviewSettings
+    from hairtool.usd.scene_io import read_scene
+    from tests.conftest import sample_module
+
+    sample_module().main(["-o", str(tmp_path / "rest.usda"), "--guides", "30"])
+    api.bake(
+        tmp_path / "rest.usda",
+        tmp_path / "baked.usdc",
+        overrides={"children.count": 40, "output.points_per_child": 5},
+    )
+    _, _, info = read_scene(tmp_path / "baked.usdc", hair="/Groom/hairtool/bake")
+    (b,) = info["baked"]
+    interp = make_interpolator(b)
+    settings = PreviewSettings(samples_per_span=2)
+    rng = np.random.default_rng(3)
+    rest = b.rest_guides.points
+    bent = rest + rng.normal(scale=2.0, size=rest.shape).astype(np.float32)
+    ids = []
+    for pose in (rest, bent):
+        made = GpuFrames(G.GpuRenderer()).hair(b, interp, 0.0, pose, settings)
+        ids.append(np.asarray(made.strand_ids))
+    np.testing.assert_array_equal(ids[0], ids[1])
+    roots = b.bake.root_position[np.sort(ids[0])]
+    assert not np.array_equal(morton_order(roots), np.arange(len(roots)))  # (an order, not the input's)

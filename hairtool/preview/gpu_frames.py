@@ -3,8 +3,10 @@
 Per bake and LOD level, once: the children's per-child tables (guides, weights, rest offsets, clump,
 deviations, widths) go up, with the gather that repeats a pinned B-spline's end points and the
 tessellation's layout; the strand and segment arrays the renderer needs are those of the first
-frame's CPU tessellation (:func:`hairtool.preview.render.hair_prims`), the strands in its spatial
-order (kept for the whole animation: the picture is the same up to ties in depth). Per frame: the
+frame's CPU tessellation (:func:`hairtool.preview.render.hair_prims`), the strands in the Morton
+order of their roots on the scalp (kept for the whole animation; the CPU orders each frame by its
+strands' middles: the picture is the same up to ties in depth, and pose-independent, so the frames do
+not depend on which frame a process started at). Per frame: the
 guides' shapes and frames (a few hundred guides, on the CPU: :meth:`Interpolator.pose_inputs`) go
 up; the children are interpolated (:func:`hairtool.kernels.cuda_geometry.interpolate_kernel`), their
 end points repeated, tessellated with the renderer's samples per span (points and tangents), and
@@ -57,7 +59,7 @@ class _Level:
         from hairtool.kernels import tessellate as T
         from hairtool.lod import level_primvars, plan_levels
         from hairtool.normalize import expansion_index
-        from hairtool.preview.render import hair_prims, spatial_order
+        from hairtool.preview.render import hair_prims, morton_order
 
         g = frames.gpu
         bake, recipe = baked.bake, baked.bake.recipe
@@ -69,28 +71,23 @@ class _Level:
         code = Basis.BSPLINE if bspline else Basis.LINEAR
         if code != Basis.BSPLINE:
             raise NotImplementedError("linear child curves")  # (the recipe's curve_type: CPU frames)
-        # the first frame on the CPU: the strand order, and the strand and segment arrays
+        # the first frame on the CPU: the strand and segment arrays and the widths
         points0, widths0 = interpolator(
             guide_points, num_samples=s, children=plan.children, width_multiplier=plan.width_multiplier
         )
         n = len(plan.children)
         index, counts = expansion_index(np.full(n, s, np.int32), "pinned", code)
-        curves0 = Curves(
-            points=np.ascontiguousarray(points0.reshape(-1, 3)[index], dtype=np.float32),
-            counts=counts,
-            basis=np.full(n, code, np.int8),
-            widths=np.ascontiguousarray(widths0.reshape(-1)[index], dtype=np.float32),
-            primvars=level_primvars(bake, plan.children),
-        )
-        unordered = hair_prims([curves0], settings, spatial_order=False)
-        order = spatial_order(unordered)
+        # the strands in the order of their roots on the scalp (pose-independent): which of two
+        # fragments at exactly the same depth wins goes by this order, so a frame's image does not
+        # depend on the frame its process started at (a farm chunk's frames equal one run's)
+        order = morton_order(bake.root_position[plan.children])
         self.children = plan.children[order]
         self.multiplier = plan.width_multiplier[order]
         # the first frame's curves in the strand order: its widths are every frame's (whole level)
         self.curves0 = Curves(
             points=np.ascontiguousarray(points0[order].reshape(-1, 3)[index], dtype=np.float32),
             counts=counts,
-            basis=curves0.basis,
+            basis=np.full(n, code, np.int8),
             widths=np.ascontiguousarray(widths0[order].reshape(-1)[index], dtype=np.float32),
             primvars=level_primvars(bake, self.children),
         )

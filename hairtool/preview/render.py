@@ -164,7 +164,14 @@ def spatial_order(hair: HairPrims) -> np.ndarray:
     counts = np.diff(hair.offsets)
     if hair.num_strands < 2 or not len(hair.points):
         return np.arange(hair.num_strands)
-    mid = hair.points[hair.offsets[:-1] + counts // 2].astype(np.float64)
+    return morton_order(hair.points[hair.offsets[:-1] + counts // 2])
+
+
+def morton_order(points: np.ndarray) -> np.ndarray:
+    """(N,) the order of points (N, 3) by their Morton code in their bounding box (stable)."""
+    mid = np.asarray(points, dtype=np.float64)
+    if len(mid) < 2:
+        return np.arange(len(mid))
     lo, hi = mid.min(axis=0), mid.max(axis=0)
     q = np.clip((mid - lo) / np.maximum(hi - lo, 1e-30) * 1023.0, 0, 1023).astype(np.uint64)
     code = (
