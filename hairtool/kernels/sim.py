@@ -1046,8 +1046,9 @@ def chain_iteration(
     """One iteration of a chain: its bending rows solved together (block banded, :func:`bend_solve`),
     then its stretch rows solved together (tridiagonal, :func:`stretch_solve`) by Newton steps at the
     new positions until their XPBD residual |C + alpha~ lambda| is below STRETCH_TOL of the segment
-    (at most STRETCH_NEWTON, INEXT_NEWTON for an inextensible strand); a compliant strand then ends on its balance, an inextensible one whose
-    residual is still above FTL_TOL gets its lengths back by follow-the-leader (the Newton steps converge
+    (at most STRETCH_NEWTON, INEXT_NEWTON for an inextensible strand); a compliant strand then ends on
+    its balance, an inextensible one whose residual is still above FTL_TOL gets its lengths back by
+    follow-the-leader (the Newton steps converge
     from small moves; from a substep's move of a large fraction of a segment, as at the default 4
     substeps per 24 fps frame, most iterations end in follow-the-leader: ``stats["length_fallbacks"]``
     counts them). frame (6,): segment 0's tangent and normal carried by the root. Stretch and bending
@@ -1367,10 +1368,21 @@ def simulate_part(
                             continue
                         if col_kind[k] == MESH:
                             mx, my, mz = mesh_motion(
-                                mesh_pts, mesh_tris, f - 1, f, sf, sp, ctri[i], cbary[i, 0], cbary[i, 1], cbary[i, 2]
+                                mesh_pts,
+                                mesh_tris,
+                                f - 1,
+                                f,
+                                sf,
+                                sp,
+                                ctri[i],
+                                cbary[i, 0],
+                                cbary[i, 1],
+                                cbary[i, 2],
                             )
                         else:
-                            mx, my, mz = collider_motion(col_kind[k], k, cur, prv, x[i, 0], x[i, 1], x[i, 2], caux[i])
+                            mx, my, mz = collider_motion(
+                                col_kind[k], k, cur, prv, x[i, 0], x[i, 1], x[i, 2], caux[i]
+                            )
                         rx = (x[i, 0] - xp[i, 0]) - mx
                         ry = (x[i, 1] - xp[i, 1]) - my
                         rz = (x[i, 2] - xp[i, 2]) - mz
