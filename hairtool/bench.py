@@ -152,6 +152,20 @@ KNOBS: dict[str, Knob] = {
             "area against level 0's, signed, which also holds how long the kept strands happen to be",
         ),
         Knob(
+            "continuous LOD (dolly-out)",
+            "preview",
+            "choice",
+            "lod_blend (preview setting), with [[lod]] levels",
+            "full detail (level 0) at the same camera distance, along a dolly-out from 1 to 6 times the "
+            "framed distance through levels of 0.4 and 0.1 of the strands (from 2 and 4 times it)",
+            "interpolate + tessellate + render at every distance of the dolly (meshes removed)",
+            "largest coverage pop",
+            "the error is the largest change of the hair's coverage (relative to full detail's) between "
+            "neighbouring distances, the second the mean coverage change; continuous LOD trades the "
+            "discrete levels' pops for a blend band that draws the finer level's strands a while longer. "
+            "Not on a subject whose preview is not a bake (Sintel's dense hair)",
+        ),
+        Knob(
             "shadow map resolution",
             "preview",
             "accuracy",
@@ -944,6 +958,7 @@ def interpolation_knobs(
     samples, _ = round_robin(
         {str(i): _timed_call(level(p), "interpolate") for i, p in enumerate(plans)}, repeat
     )
+
     def area(pts, widths):
         seg = np.linalg.norm(np.diff(pts, axis=1), axis=2)
         return float((0.5 * (widths[:, 1:] + widths[:, :-1]) * seg).sum())

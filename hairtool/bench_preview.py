@@ -53,6 +53,7 @@ class PreviewSubject:
     info: dict
     linear: bool  # every curve linear: the preview's samples_per_span does not apply
     what: str
+    path: str = ""  # the file it was read from
 
 
 def load_scene(path: str, resolution, hair: str | None, name: str, what: str) -> PreviewSubject:
@@ -71,7 +72,7 @@ def load_scene(path: str, resolution, hair: str | None, name: str, what: str) ->
         if cameras:
             cameras = R._framed(scene, curves, info["facing"], base)
             scene = replace(scene, camera=cameras[0][1])
-    sub = PreviewSubject(name, scene, list(curves), info, False, what)
+    sub = PreviewSubject(name, scene, list(curves), info, False, what, os.fspath(path))
     sub.linear = all(bool((np.asarray(c.basis) == int(Basis.LINEAR)).all()) for c in curves)
     sub.scene = R._with_defaults(tessellated(sub, base))
     return sub
@@ -504,6 +505,120 @@ def preview_knobs(sub: PreviewSubject, repeat: int, quick: bool = False) -> list
         None,
         errors=exact,
     )
+    rows += lod_dolly_rows(sub, repeat, quick=quick)
+    return rows
+
+
+#: The dolly-out of ``lod_dolly_rows``: camera distances as multiples of the framed camera's, the LOD
+#: levels it crosses (fraction of strands, share of the bake's points per child, start distance).
+DOLLY = (1.0, 6.0)
+DOLLY_LEVELS = ((1.0, 1.0, 0.0), (0.4, 0.5, 2.0), (0.1, 0.25, 4.0))
+DOLLY_KNOB = "continuous LOD (dolly-out)"
+
+
+def lod_dolly_rows(sub: PreviewSubject, repeat: int, quick: bool = False) -> list:
+    """Continuous LOD along a dolly-out (issue 20), on a baked subject: its hair alone (no meshes)
+    rendered from the framed camera moved back along its axis from 1 to 6 times its distance, with three
+    LOD levels (fraction 1, 0.4, 0.1 of the strands, from 2 and 4 times the distance, automatic
+    widths 1 / fraction), three ways: full detail (level 0 everywhere), discrete levels (the level
+    switches at each threshold) and continuous (the default: :func:`hairtool.lod.blend_plan`). Each
+    way's row: the largest change of its coverage (sum of alpha, relative to full detail's at the same
+    distance) between neighbouring distances (a pop), the mean |coverage / full - 1| over the dolly,
+    and the time of the whole dolly (interpolate + tessellate + render at every distance). A subject
+    whose preview is not a bake (Sintel's dense hair as it is) has no levels to blend: no rows."""
+    from hairtool.preview import render as R
+    from hairtool.preview.scene import PreviewSettings, empty_mesh
+    from hairtool.usd.scene_io import _bake_levels, bake_prim_paths, choose_lod, read_scene
+
+    baked_list = list(sub.info.get("baked") or ())
+    if not baked_list and sub.path and sub.path.endswith((".usd", ".usda", ".usdc")):
+        prims = bake_prim_paths(sub.path)  # the bake behind the final hair the scene shows
+        if prims:
+            _, _, info = read_scene(sub.path, hair=prims[0], settings=PreviewSettings())
+            baked_list = list(info.get("baked") or ())
+    if not baked_list:
+        return []
+    baked = baked_list[0]
+    size = 64 if quick else 256
+    steps = 21  # every quarter of the framed distance: two or three in each blend band
+    repeat = min(repeat, 3)
+    settings = PreviewSettings(resolution=(size, size), samples=2)
+    recipe = dict(baked.bake.recipe)
+    points = int(recipe["output"]["points_per_child"])
+    cam0 = sub.scene.camera
+    pts = baked.rest_guides.points
+    centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+    axis = np.asarray(cam0.position, dtype=np.float64) - centre
+    d0 = float(np.linalg.norm(axis))
+    axis /= max(d0, 1e-30)
+    recipe["lod"] = [
+        {
+            "fraction": f,
+            "points": max(4, int(round(points * share))),
+            "width_scale": 0.0,
+            "distance": start * d0,
+            "density_image": "",
+            "width_image": "",
+        }
+        for f, share, start in DOLLY_LEVELS
+    ]
+    baked = replace(baked, bake=replace(baked.bake, recipe=recipe))
+    interp = R.make_interpolator(baked)
+    thresholds, num_levels = _bake_levels(baked.bake)
+    scene = replace(sub.scene, mesh=empty_mesh())
+    distances = np.linspace(DOLLY[0] * d0, DOLLY[1] * d0, steps)
+    ways = {
+        "full detail": [0.0] * steps,
+        "discrete levels": [choose_lod(thresholds, d, num_levels, blend=False) for d in distances],
+        "continuous (blend)": [choose_lod(thresholds, d, num_levels) for d in distances],
+    }
+    shots = []
+    for d in distances:
+        m = np.array(cam0.world_from_camera, dtype=np.float64)
+        m[:3, 3] = centre + axis * d
+        shots.append(replace(cam0, world_from_camera=m, far=max(cam0.far, 4 * d)))
+
+    def dolly(levels):
+        coverage = []
+        for cam, level in zip(shots, levels, strict=True):
+            c = R.interpolated_curves(replace(baked, level=level), interp)
+            hair = R.hair_prims([c], settings, meters_per_unit=scene.meters_per_unit)
+            fb = R.render(R._with_defaults(replace(scene, camera=cam, hair=hair)), settings)
+            coverage.append(float(fb.rgba[..., 3].sum()))
+        return coverage
+
+    times = {w: [] for w in ways}
+    cover = {}
+    for w, levels in ways.items():
+        cover[w] = dolly(levels)  # (the warm-up: kernels compiled, and the coverage)
+    for _ in range(max(repeat, 1)):
+        for w, levels in ways.items():  # in turn: load drifts hit every way alike
+            t = time.perf_counter()
+            dolly(levels)
+            times[w].append(time.perf_counter() - t)
+    full = np.maximum(np.asarray(cover["full detail"]), 1e-12)
+    rows = []
+    for w, levels in ways.items():
+        ratio = np.asarray(cover[w]) / full
+        pop = float(np.abs(np.diff(ratio)).max()) if steps > 1 else 0.0
+        rows.append(
+            timed_row(
+                DOLLY_KNOB,
+                w,
+                Spread.of(times[w]),
+                pop,
+                extra=(
+                    f"{steps} distances {distances[0]:.4g}-{distances[-1]:.4g}; levels "
+                    + " ".join(f"{lv:.2f}" for lv in levels)
+                    + "; coverage vs full "
+                    + " ".join(f"{r:.3f}" for r in ratio)
+                ),
+                default=w.startswith("continuous"),
+                groom=sub.name,
+                error2=float(np.abs(ratio - 1.0).mean()),
+                error2_unit="mean |coverage / full detail's - 1|",
+            )
+        )
     return rows
 
 

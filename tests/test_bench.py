@@ -87,8 +87,9 @@ def test_real_assets_are_measured_and_sintel_dense_hair_is_a_reference(quick):
         pytest.skip(f"real assets not found under {ASSETS}")
     grooms = {s["name"] for s in report["subjects"]}
     assert {"sample", "sintel_lite", "tressfx_ponytail"} <= grooms
-    for g in grooms:  # every knob on every groom
-        assert {r.knob for r in rows if r.groom == g} == set(KNOBS), g
+    for g in grooms:  # every knob on every groom (the LOD dolly on the baked ones: not Sintel's dense hair)
+        want = set(KNOBS) - ({"continuous LOD (dolly-out)"} if g == "sintel_lite" else set())
+        assert {r.knob for r in rows if r.groom == g} == want, g
     dense = [r for r in rows if r.knob == "points per child" and r.groom == "sintel_lite"]
     assert dense and all(r.error2 > 0 and "dense hair" in r.error2_unit for r in dense)
     # the weight search matters on Sintel's irregular guides
@@ -96,6 +97,18 @@ def test_real_assets_are_measured_and_sintel_dense_hair_is_a_reference(quick):
     # Sintel's dense hair is linear: the preview's tessellation is exact there
     (sps,) = [r for r in rows if r.knob == "preview samples per span" and r.groom == "sintel_lite"]
     assert sps.error == 0
+
+
+def test_lod_dolly_continuous_has_smaller_pops_than_discrete_levels(quick):
+    """Along the dolly-out the discrete levels' coverage jumps at each switch; the continuous blend's
+    moves in smaller steps, for no more time than full detail's on average (fewer strands far away)."""
+    rows, *_ = quick
+    for groom in {r.groom for r in rows if r.knob == "continuous LOD (dolly-out)"}:
+        sel = {r.setting: r for r in rows if r.knob == "continuous LOD (dolly-out)" and r.groom == groom}
+        assert set(sel) == {"full detail", "discrete levels", "continuous (blend)"}, groom
+        assert sel["full detail"].error == 0 and sel["full detail"].error2 == 0
+        assert 0 < sel["continuous (blend)"].error < sel["discrete levels"].error, groom
+        assert sel["continuous (blend)"].default and "coverage vs full" in sel["continuous (blend)"].extra
 
 
 def test_budget_table_has_defaults_and_presets_on_the_pareto_front(quick):
