@@ -161,8 +161,10 @@ KNOBS: dict[str, Knob] = {
             "interpolate + tessellate + render at every distance of the dolly (meshes removed)",
             "largest coverage pop",
             "the error is the largest change of the hair's coverage (relative to full detail's) between "
-            "neighbouring distances, the second the mean coverage change; continuous LOD trades the "
-            "discrete levels' pops for a blend band that draws the finer level's strands a while longer. "
+            "neighbouring distances, the second the mean coverage change. With the automatic widths "
+            "(1 / fraction) fewer strands hardly change the coverage, and the blend keeps it through "
+            "the band; what still pops, in both ways alike, is the switch of the points per strand at "
+            "each threshold (the fewer points cut the curls' chords; the blend does not morph them). "
             "Not on a subject whose preview is not a bake (Sintel's dense hair)",
         ),
         Knob(
