@@ -1031,7 +1031,8 @@ STRETCH_NEWTON = 3
 #: FTL_TOL. One step, not three: at the default 4 substeps per 24 fps frame the steps after the first
 #: almost never reached FTL_TOL (99.7 % of iterations ended in follow-the-leader all the same), and with
 #: one the head turn's tips are closer to a 128 x 4 run (RMS 0.097 of the length against 0.117; max
-#: 0.32 against 0.34) for 17 % less time; at 32 x 8 and finer both give the same result.
+#: 0.32 against 0.34) for 17 % less time; at 128 x 4 both give the same tips, at 32 x 8 both are within
+#: 0.007 RMS of them.
 INEXT_NEWTON = 1
 STRETCH_TOL = 1e-7
 #: Relative length error left after the Newton steps above which an inextensible strand is put
