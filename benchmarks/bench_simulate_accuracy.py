@@ -1,6 +1,6 @@
 """What simulation accuracy costs (issue 21): substeps x iterations against a fine reference.
 
-Run: ``python benchmarks/bench_simulate_accuracy.py [--frames 1-48] [--settings 1x1,2x1,4x1,8x4]
+Run: ``python benchmarks/bench_simulate_accuracy.py [--frames 1-48] [--settings 1x1,2x1,4x1,8x1,8x4]
 [--reference 32x8]``. Prints one Markdown table.
 
 The scene is the README's head turn: ``sample_assets/make_sample_groom.py --animated`` (300 guides, gravity,
@@ -94,8 +94,8 @@ def main() -> None:
     sys.path.insert(0, HERE)
     from _common import load_average, machine, table
 
-    settings = _parse(args.settings)
     ref = _parse(args.reference)[0]
+    settings = [s for s in _parse(args.settings) if s != ref]  # (the reference has its own row)
     with tempfile.TemporaryDirectory() as tmp:
         scene = os.path.join(tmp, "head_turn.usda")
         subprocess.run(

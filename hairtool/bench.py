@@ -143,11 +143,13 @@ KNOBS: dict[str, Knob] = {
             "interpolate",
             "accuracy",
             "[[lod]] levels",
-            "level 0 (every child at full points); rows go from the coarsest level to level 0",
+            "the same strands and widths at level 0's points (the second error: level 0 itself, every "
+            "child at full points); rows go from the coarsest level to level 0",
             "interpolate (of the level's children)",
             "ribbon area lost to the fewer points",
             "a level trades strands for time by design; with width_scale = 0 the kept strands widen by "
-            "1/fraction. The error is the ribbon area the level's fewer points cut off (chords of curls), "
+            "1/fraction. The error is the ribbon area the level's fewer points cut off (chords of curls, and "
+            "the width taper sampled coarser), "
             "against the same strands and widths at level 0's points; the second error is the whole "
             "area against level 0's, signed, which also holds how long the kept strands happen to be",
         ),

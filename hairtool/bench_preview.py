@@ -562,11 +562,12 @@ def lod_dolly_rows(sub: PreviewSubject, repeat: int, quick: bool = False) -> lis
         }
         for f, share, start in DOLLY_LEVELS
     ]
-    baked = replace(baked, bake=replace(baked.bake, recipe=recipe))
+    # (the bake's artist LOD maps belong to its own levels, not to these)
+    baked = replace(baked, bake=replace(baked.bake, recipe=recipe, lod_density=None, lod_width=None))
     interp = R.make_interpolator(baked)
     thresholds, num_levels = _bake_levels(baked.bake)
     scene = replace(sub.scene, mesh=empty_mesh())
-    distances = np.linspace(DOLLY[0] * d0, DOLLY[1] * d0, steps)
+    distances = d0 * np.linspace(DOLLY[0], DOLLY[1], steps)  # (2 d0 and 4 d0 exactly: the thresholds)
     ways = {
         "full detail": [0.0] * steps,
         "discrete levels": [choose_lod(thresholds, d, num_levels, blend=False) for d in distances],

@@ -297,5 +297,7 @@ def test_frame_strand_order_does_not_depend_on_the_first_pose(tmp_path):
         made = GpuFrames(G.GpuRenderer()).hair(b, interp, 0.0, pose, settings)
         ids.append(np.asarray(made.strand_ids))
     np.testing.assert_array_equal(ids[0], ids[1])
-    roots = b.bake.root_position[np.sort(ids[0])]
-    assert not np.array_equal(morton_order(roots), np.arange(len(roots)))  # (an order, not the input's)
+    # level 0 keeps every child: the strands are the children in the Morton order of their roots
+    order = morton_order(b.bake.root_position)
+    assert len(ids[0]) == b.bake.num_children and not np.array_equal(order, np.arange(len(order)))
+    np.testing.assert_array_equal(ids[0], np.arange(b.bake.num_children)[order])

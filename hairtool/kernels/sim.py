@@ -997,7 +997,8 @@ def stretch_sweep(x, w, n, rest_len, lam, alpha_s_t, t0x, t0y, t0z):
     """One Gauss-Seidel sweep, root to tip, of the stretch constraints, each solved exactly on its own
     (the XPBD update of one distance: dlambda = (-C - alpha~ lambda) / (w_k + w_k+1 + alpha~) along the
     segment). Robust from far (a substep's fall longer than a segment), where the Newton step of the
-    whole chain would overshoot; the Newton steps that follow then converge."""
+    whole chain would overshoot; the Newton steps that follow (one for an inextensible strand, then
+    follow-the-leader where its lengths are still off) start from nearer the solution."""
     px, py, pz = t0x, t0y, t0z
     for k in range(n - 1):
         ws = w[k] + w[k + 1]
